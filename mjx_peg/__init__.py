@@ -1,0 +1,21 @@
+"""mjx-peg: the peg-transfer task of Zhu, Zhang and Lo on MJX, with a pure-JAX renderer."""
+
+from mjx_peg.config import EnvConfig, RenderConfig
+from mjx_peg.env import PegTransferEnv, State, make_env
+from mjx_peg.renderer import Renderer
+from mjx_peg.scene import SceneFileError, load_scene
+from mjx_peg.task import NUM_ACTIONS, action_table, paper_reward
+
+__all__ = [
+    "NUM_ACTIONS",
+    "EnvConfig",
+    "PegTransferEnv",
+    "RenderConfig",
+    "Renderer",
+    "SceneFileError",
+    "State",
+    "action_table",
+    "load_scene",
+    "make_env",
+    "paper_reward",
+]

@@ -1,0 +1,97 @@
+"""Configuration of the environment and its renderer: frozen dataclasses, validated."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from mjx_peg.dimensions import LAYOUTS
+
+
+def _require(condition: bool, field: str, message: str) -> None:
+    if not condition:
+        raise ValueError(f"{field}: {message}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderConfig:
+    """How observations are made from the endoscope camera."""
+
+    camera: str = "endoscope"
+    """Name of the MJCF camera to render."""
+    frame_width: int = 192
+    """Width in pixels of the camera's full frame (the ROI is given in its pixels)."""
+    frame_height: int = 144
+    """Height in pixels of the camera's full frame."""
+    roi: tuple[int, int, int, int] = (24, 14, 148, 94)
+    """Region of interest (x, y, width, height) in full-frame pixels; (0, 0) is top left."""
+    image_size: int = 64
+    """Side of the square grayscale image the ROI is resized to."""
+    supersample: int = 2
+    """Samples per image pixel along each axis; they are averaged (an area resize)."""
+    frame_stack: int = 4
+    """Number of most recent frames stacked into one observation."""
+
+    def __post_init__(self):
+        _require(self.frame_width > 0, "frame_width", "must be positive")
+        _require(self.frame_height > 0, "frame_height", "must be positive")
+        _require(len(self.roi) == 4, "roi", "must be (x, y, width, height)")
+        x, y, w, h = self.roi
+        _require(w > 0 and h > 0, "roi", "width and height must be positive")
+        _require(
+            x >= 0 and y >= 0 and x + w <= self.frame_width and y + h <= self.frame_height,
+            "roi",
+            f"{self.roi} does not fit in the {self.frame_width}x{self.frame_height} frame",
+        )
+        _require(self.image_size > 0, "image_size", "must be positive")
+        _require(self.supersample >= 1, "supersample", "must be at least 1")
+        _require(self.frame_stack >= 1, "frame_stack", "must be at least 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The coarse-control MDP of the paper, as DESIGN.md fixes it."""
+
+    layout: str = "paper"
+    """Peg layout: "paper" (positions 1, 2, 3) or "fls" (the 12-peg FLS board)."""
+    scene_file: str | None = None
+    """An MJCF file to use instead of the shipped scene of `layout`."""
+    start_positions: tuple[int, ...] = (1, 2, 3)
+    """Positions (the paper's numbering, 1-3) the target is drawn from, uniformly."""
+    dx_mm: float = 6.0
+    """Step of the tool tip along x per action."""
+    dy_mm: float = 8.0
+    """Step of the tool tip along y per action."""
+    droll_deg: float = 10.0
+    """Step of the instrument's roll per action."""
+    d_threshold_mm: float = 10.0
+    """The paper's d_threshold: the reward rewards distance above it, angle below it."""
+    success_distance_mm: float = 10.0
+    """An episode succeeds when d is at most this ..."""
+    success_angle_deg: float = 5.0
+    """... and the angle error is at most this."""
+    max_steps: int = 100
+    """Episodes are truncated after this many steps."""
+    substeps: int = 10
+    """Physics steps (of the scene's timestep, 2 ms) per action."""
+    contacts: bool = False
+    """Simulate contacts in the training env. Off: the tool never touches anything at its
+    fixed height, and without contacts or gravity the free ring stays where reset put it."""
+    render: RenderConfig = RenderConfig()
+    """The observation pipeline."""
+
+    def __post_init__(self):
+        _require(self.layout in LAYOUTS, "layout", f"unknown layout {self.layout!r}; choose one of {sorted(LAYOUTS)}")
+        _require(len(self.start_positions) > 0, "start_positions", "must name at least one position")
+        _require(
+            all(p in (1, 2, 3) for p in self.start_positions),
+            "start_positions",
+            f"{self.start_positions}: positions are 1, 2 or 3",
+        )
+        for name in ("dx_mm", "dy_mm", "droll_deg"):
+            _require(getattr(self, name) > 0, name, "must be positive")
+        _require(self.d_threshold_mm >= 0, "d_threshold_mm", "must be non-negative")
+        _require(self.success_distance_mm > 0, "success_distance_mm", "must be positive")
+        _require(0 < self.success_angle_deg <= 90, "success_angle_deg", "must be in (0, 90]")
+        _require(self.max_steps >= 1, "max_steps", "must be at least 1")
+        _require(self.substeps >= 1, "substeps", "must be at least 1")
+        _require(isinstance(self.render, RenderConfig), "render", "must be a RenderConfig")

@@ -1,0 +1,301 @@
+"""The coarse-control environment on MJX: pure, jittable `reset` and `step`, and batches.
+
+`PegTransferEnv` holds only static data (the compiled model, ids, the renderer's constants)
+and exposes pure functions of a `State` pytree. A finished episode is reset on the next call
+to `step` ("next-step" auto-reset): the call that ends an episode returns its true last
+observation, so a learner can bootstrap through a truncation, and the following call starts a
+fresh random episode (its own start state, its own frame stack) and ignores the action. The
+reset's draw comes from the state's own key, never from a cached first state.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from mjx_peg import scene as scene_lib
+from mjx_peg.config import EnvConfig
+from mjx_peg.dimensions import scene_dimensions
+from mjx_peg.renderer import Renderer, geom_poses
+from mjx_peg.task import NUM_ACTIONS, action_table, grasp_errors, paper_reward
+
+_MM = 1e-3
+
+
+@struct.dataclass
+class State:
+    """One environment's state. Batched states carry a leading env axis on every field."""
+
+    data: mjx.Data
+    """Physics state."""
+    obs: jax.Array
+    """(image_size, image_size, frame_stack) uint8, the newest frame last."""
+    setpoint: jax.Array
+    """(3,) commanded tool tip x (m), y (m) and roll (rad)."""
+    distance_mm: jax.Array
+    """d: horizontal distance from the tool tip to the grasp point, mm."""
+    angle_error_deg: jax.Array
+    """Angle between the jaws' opening axis and the grasped wall's normal, degrees in [0, 90]."""
+    reward: jax.Array
+    """Reward of the step that led here (Eq. 1); 0 on an episode's first state."""
+    terminated: jax.Array
+    """The step that led here reached the goal."""
+    truncated: jax.Array
+    """The step that led here hit the step limit without reaching the goal."""
+    step_count: jax.Array
+    """Steps taken in this episode."""
+    position: jax.Array
+    """The target's start position, in the paper's numbering (1, 2, 3)."""
+    rng: jax.Array
+    """Key for the next episode's random start."""
+
+    @property
+    def done(self) -> jax.Array:
+        """The episode has ended; the next `step` starts a new one."""
+        return self.terminated | self.truncated
+
+
+def _yaw_quat(yaw):
+    return jnp.stack([jnp.cos(yaw / 2), jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)])
+
+
+def check_actions(action) -> None:
+    """Raises ValueError for action indices outside [0, 27); traced values pass unchecked."""
+    if isinstance(action, jax.core.Tracer):
+        return
+    values = np.asarray(action)
+    if not np.issubdtype(values.dtype, np.integer):
+        raise ValueError(f"action: expected integer indices, got dtype {values.dtype}")
+    if values.size and (values.min() < 0 or values.max() >= NUM_ACTIONS):
+        bad = values[(values < 0) | (values >= NUM_ACTIONS)].ravel()[:5].tolist()
+        raise ValueError(f"action: indices must be in [0, {NUM_ACTIONS}), got {bad}")
+
+
+class PegTransferEnv:
+    """The paper's coarse-control MDP on MJX.
+
+    Under `jit` an out-of-range action index cannot raise; it is clipped into [0, 27).
+    The eager methods (`step`, `batch_step` called with concrete arrays) raise ValueError.
+    """
+
+    def __init__(self, config: EnvConfig = EnvConfig()):
+        self.config = config
+        path = config.scene_file or scene_lib.asset_path(config.layout)
+        self.mj_model = scene_lib.load_scene(path)
+        dims = scene_dimensions(config.layout)
+        self.layout = dims.layout
+        if not config.contacts:
+            # Coarse control never touches anything: no contacts, no gravity (so the free
+            # ring stays put), no constraint solver (setpoints are clamped inside the joint
+            # ranges). Also no collision pairs: MJX lacks the scene's cylinder-box pairs.
+            for flag in ("mjDSBL_CONTACT", "mjDSBL_GRAVITY", "mjDSBL_CONSTRAINT"):
+                self.mj_model.opt.disableflags |= int(getattr(mujoco.mjtDisableBit, flag))
+            self.mj_model.geom_contype[:] = 0
+            self.mj_model.geom_conaffinity[:] = 0
+        self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+        self.renderer = Renderer(self.mj_model, config.render)
+        m = self.mj_model
+
+        def qpos_of(joint: str) -> int:
+            return int(m.joint(joint).qposadr[0])
+
+        self._tool_qpos = np.array([qpos_of(j) for j in scene_lib.TOOL_JOINTS])
+        self._jaw_qpos = np.array([qpos_of(j) for j in scene_lib.JAW_JOINTS])
+        self._ring_qpos = qpos_of("ring_free")
+        self._ring_body = m.body(scene_lib.RING_BODY).id
+        self._tip_site = m.site(scene_lib.TIP_SITE).id
+        self._actuator_order = np.array([m.actuator(a).id for a in scene_lib.ACTUATORS])
+        # The ring's walls, read from the scene so a custom scene file stays consistent.
+        walls = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._ring_body]
+        self._side_midpoints_mm = (m.geom_pos[walls, :2] / _MM).astype(np.float32)
+        wall_axes = np.stack([_quat_x_axis(m.geom_quat[g]) for g in walls])
+        self._side_normals = (wall_axes[:, :2] / np.linalg.norm(wall_axes[:, :2], axis=-1, keepdims=True)).astype(
+            np.float32
+        )
+        wall_height = 2.0 * m.geom_size[walls[0], 2]
+        board_top = _board_top(m)
+        self._ring_z = board_top + 0.5 * wall_height
+        pegs = []
+        for index in self.layout.positions:
+            peg = m.geom(f"peg_{index}")
+            pegs.append(peg.pos[:2].copy())
+        self._position_xy = np.array(pegs, dtype=np.float32)
+        self._start_positions = np.array(config.start_positions, dtype=np.int32)
+        self._actions = action_table(config.dx_mm, config.dy_mm, config.droll_deg)
+        self._action_steps = self._actions * np.array([_MM, _MM, np.pi / 180.0], dtype=np.float32)
+        (x0, y0, x1, y1) = self.layout.workspace
+        roll_lo, roll_hi = m.jnt_range[m.joint("roll").id]
+        self._setpoint_low = np.array([x0 * _MM, y0 * _MM, roll_lo], dtype=np.float32)
+        self._setpoint_high = np.array([x1 * _MM, y1 * _MM, roll_hi], dtype=np.float32)
+        self._tip_height = self.layout.tip_height * _MM
+        self._jaw_open = np.radians(dims.instrument.jaw_open_deg)
+        self._base_data = mjx.make_data(self.mjx_model, impl="jax")
+
+    # ----------------------------------------------------------------------------------
+    # Measurements shared with the CPU runtime: they read only arrays MjData also has.
+    # ----------------------------------------------------------------------------------
+    def measure(self, data) -> tuple[jax.Array, jax.Array]:
+        """d (mm) and the angle error (degrees) of an mjx.Data or a mujoco.MjData."""
+        site_xpos = jnp.asarray(data.site_xpos)[self._tip_site]
+        site_xmat = jnp.asarray(data.site_xmat).reshape(-1, 3, 3)[self._tip_site]
+        ring_xpos = jnp.asarray(data.xpos)[self._ring_body]
+        ring_xmat = jnp.asarray(data.xmat).reshape(-1, 3, 3)[self._ring_body]
+        d, angle, _ = grasp_errors(
+            site_xpos[:2] / _MM,
+            site_xmat[:2, 0],
+            ring_xpos[:2] / _MM,
+            ring_xmat[:2, :2],
+            jnp.asarray(self._side_midpoints_mm),
+            jnp.asarray(self._side_normals),
+        )
+        return d, angle
+
+    def render(self, data) -> jax.Array:
+        """The observation frame of an mjx.Data or mujoco.MjData, (size, size) uint8."""
+        return self.renderer.frame(*geom_poses(data))
+
+    @property
+    def num_actions(self) -> int:
+        return NUM_ACTIONS
+
+    @property
+    def actions(self) -> np.ndarray:
+        """The (27, 3) action table `[dx_mm, dy_mm, droll_deg]` of this env's config."""
+        return self._actions.copy()
+
+    # ----------------------------------------------------------------------------------
+    # Pure functions
+    # ----------------------------------------------------------------------------------
+    def ctrl_for(self, setpoint, jaw):
+        """Actuator targets for a tip setpoint (x, y, roll) at the fixed height."""
+        targets = jnp.stack([setpoint[0], setpoint[1], jnp.asarray(self._tip_height), setpoint[2], 0.0, 0.0, jaw, jaw])
+        return jnp.zeros(self.mj_model.nu).at[self._actuator_order].set(targets)
+
+    def sample_start(self, rng):
+        """A random start: (qpos, setpoint, position) with the target on a start position."""
+        k_pos, k_yaw, k_tip, k_roll = jax.random.split(rng, 4)
+        position = jax.random.choice(k_pos, jnp.asarray(self._start_positions))
+        ring_xy = jnp.asarray(self._position_xy)[position - 1]
+        yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2.0 * jnp.pi)
+        x0, y0, x1, y1 = self.layout.region_a
+        tip_xy = jax.random.uniform(k_tip, (2,), minval=jnp.array([x0, y0]) * _MM, maxval=jnp.array([x1, y1]) * _MM)
+        roll = jax.random.uniform(k_roll, (), minval=-jnp.pi / 2, maxval=jnp.pi / 2)
+        qpos = jnp.asarray(self.mj_model.qpos0, dtype=jnp.float32)
+        ring = jnp.concatenate([jnp.array([ring_xy[0], ring_xy[1], self._ring_z]), _yaw_quat(yaw)])
+        qpos = qpos.at[self._ring_qpos : self._ring_qpos + 7].set(ring)
+        tool = jnp.stack([tip_xy[0], tip_xy[1], jnp.asarray(self._tip_height), roll, 0.0, 0.0])
+        qpos = qpos.at[self._tool_qpos].set(tool)
+        qpos = qpos.at[self._jaw_qpos].set(self._jaw_open)
+        return qpos, jnp.stack([tip_xy[0], tip_xy[1], roll]), position.astype(jnp.int32)
+
+    def _fresh(self, rng):
+        """Physics and metrics of a new episode, before rendering."""
+        qpos, setpoint, position = self.sample_start(rng)
+        data = self._base_data.replace(qpos=qpos, ctrl=self.ctrl_for(setpoint, self._jaw_open))
+        data = mjx.forward(self.mjx_model, data)
+        return data, setpoint, position
+
+    def reset(self, rng: jax.Array) -> State:
+        """Starts an episode: random target position and yaw, random tip in region A."""
+        rng, start = jax.random.split(rng)
+        data, setpoint, position = self._fresh(start)
+        d, angle = self.measure(data)
+        frame = self.render(data)
+        false = jnp.zeros((), bool)
+        return State(
+            data=data,
+            obs=jnp.repeat(frame[..., None], self.config.render.frame_stack, axis=-1),
+            setpoint=setpoint,
+            distance_mm=d,
+            angle_error_deg=angle,
+            reward=jnp.zeros(()),
+            terminated=false,
+            truncated=false,
+            step_count=jnp.zeros((), jnp.int32),
+            position=position,
+            rng=rng,
+        )
+
+    def _advance(self, state: State, action):
+        """Applies one action: new setpoint, physics substeps."""
+        step = jnp.asarray(self._action_steps)[jnp.clip(action, 0, NUM_ACTIONS - 1)]
+        setpoint = jnp.clip(state.setpoint + step, self._setpoint_low, self._setpoint_high)
+        data = state.data.replace(ctrl=self.ctrl_for(setpoint, self._jaw_open))
+
+        def substep(data, _):
+            return mjx.step(self.mjx_model, data), None
+
+        data, _ = jax.lax.scan(substep, data, None, length=self.config.substeps)
+        return data, setpoint
+
+    def _step(self, state: State, action) -> State:
+        cfg = self.config
+        stepped_data, stepped_setpoint = self._advance(state, action)
+        rng, start = jax.random.split(state.rng)
+        fresh_data, fresh_setpoint, fresh_position = self._fresh(start)
+        reset = state.done
+
+        def pick(fresh, stepped):
+            return jnp.where(reset, fresh, stepped)
+
+        data = jax.tree.map(pick, fresh_data, stepped_data)
+        setpoint = pick(fresh_setpoint, stepped_setpoint)
+        d, angle = self.measure(data)
+        reward = paper_reward(state.distance_mm, d, state.angle_error_deg, angle, cfg.d_threshold_mm)
+        step_count = jnp.where(reset, 0, state.step_count + 1)
+        success = (d <= cfg.success_distance_mm) & (angle <= cfg.success_angle_deg)
+        terminated = ~reset & success
+        truncated = ~reset & ~success & (step_count >= cfg.max_steps)
+        frame = self.render(data)
+        pushed = jnp.concatenate([state.obs[..., 1:], frame[..., None]], axis=-1)
+        fresh_obs = jnp.repeat(frame[..., None], cfg.render.frame_stack, axis=-1)
+        return State(
+            data=data,
+            obs=jnp.where(reset, fresh_obs, pushed),
+            setpoint=setpoint,
+            distance_mm=d,
+            angle_error_deg=angle,
+            reward=jnp.where(reset, 0.0, reward),
+            terminated=terminated,
+            truncated=truncated,
+            step_count=step_count,
+            position=jnp.where(reset, fresh_position, state.position),
+            rng=jnp.where(reset, rng, state.rng),
+        )
+
+    def step(self, state: State, action) -> State:
+        """One action (an index into the action table); resets a finished episode instead."""
+        check_actions(action)
+        return self._step(state, jnp.asarray(action, jnp.int32))
+
+    # ----------------------------------------------------------------------------------
+    # Batches
+    # ----------------------------------------------------------------------------------
+    def batch_reset(self, rng: jax.Array, num_envs: int) -> State:
+        """Resets `num_envs` independent environments; fields gain a leading env axis."""
+        return jax.vmap(self.reset)(jax.random.split(rng, num_envs))
+
+    def batch_step(self, states: State, actions) -> State:
+        """Steps a batch of environments with one action index each."""
+        check_actions(actions)
+        return jax.vmap(self._step)(states, jnp.asarray(actions, jnp.int32))
+
+
+def _quat_x_axis(quat: np.ndarray) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=np.float64))
+    return mat.reshape(3, 3)[:, 0]
+
+
+def _board_top(model: mujoco.MjModel) -> float:
+    board = model.geom("board")
+    return float(board.pos[2] + board.size[2])
+
+
+def make_env(config: EnvConfig = EnvConfig()) -> PegTransferEnv:
+    """Builds the coarse-control environment from its config."""
+    return PegTransferEnv(config)

@@ -1,0 +1,261 @@
+"""A pure-JAX ray caster for the scene's primitive geoms, and the observation pipeline.
+
+The renderer is a function of the scene's static geometry (types, sizes, colours, the fixed
+camera) and of the geoms' world poses (`geom_xpos`, `geom_xmat`), so it renders an
+`mjx.Data` during training and a `mujoco.MjData` in the interactive runtime, and the policy
+sees the same pixels in both. It supports the geom types the scene uses: boxes, cylinders and
+spheres, in the geom groups MuJoCo shows by default (0, 1, 2).
+
+Pipeline: camera -> region of interest -> grayscale -> resize -> uint8. The ROI is sampled at
+`image_size * supersample` points per side and each block of `supersample**2` samples is
+averaged; with an ROI of `image_size * supersample` frame pixels this is exactly rendering the
+full frame, clipping it and resizing it with an area filter.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_peg.config import RenderConfig
+
+_VISIBLE_GROUPS = 3  # MuJoCo shows geom groups 0, 1 and 2 by default
+_AMBIENT, _DIFFUSE = 0.3, 0.7  # headlight shading
+_EPS = 1e-9
+_SUPPORTED = {
+    int(mujoco.mjtGeom.mjGEOM_BOX): "box",
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
+}
+
+
+def geom_poses(data) -> tuple[jax.Array, jax.Array]:
+    """World positions (ngeom, 3) and rotations (ngeom, 3, 3) of an mjx.Data or MjData."""
+    xpos = jnp.asarray(data.geom_xpos)
+    return xpos, jnp.asarray(data.geom_xmat).reshape(xpos.shape[:-1] + (3, 3))
+
+
+def camera_rays(model: mujoco.MjModel, camera: str, width: int, height: int, pixels_uv: np.ndarray):
+    """Origin and unit directions (world frame) of rays through frame pixel coordinates.
+
+    Args:
+        model: the scene; the camera must be fixed in the world.
+        camera: camera name.
+        width, height: the full frame's size in pixels.
+        pixels_uv: (P, 2) continuous pixel coordinates (u right, v down; pixel centres at .5).
+    """
+    cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+    if cam_id < 0:
+        raise ValueError(f"camera: the scene has no camera named {camera!r}")
+    if model.cam_bodyid[cam_id] != 0 or model.cam_mode[cam_id] != mujoco.mjtCamLight.mjCAMLIGHT_FIXED:
+        raise ValueError(f"camera: {camera!r} must be fixed in the world frame")
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    origin = data.cam_xpos[cam_id].copy()
+    rotation = data.cam_xmat[cam_id].reshape(3, 3)
+    focal = 0.5 * height / np.tan(0.5 * np.radians(model.cam_fovy[cam_id]))
+    x = (pixels_uv[:, 0] - 0.5 * width) / focal
+    y = -(pixels_uv[:, 1] - 0.5 * height) / focal
+    directions = np.stack([x, y, -np.ones_like(x)], axis=-1) @ rotation.T
+    directions /= np.linalg.norm(directions, axis=-1, keepdims=True)
+    return origin.astype(np.float32), directions.astype(np.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class _GeomGroup:
+    """The rendered geoms of one type: their ids and sizes."""
+
+    kind: str
+    ids: np.ndarray  # (G,) geom ids
+    sizes: np.ndarray  # (G, 3) MuJoCo geom_size
+
+
+def _box_hits(o, d, size):
+    """Entry distance and |cos| of incidence of rays on boxes; o (G,1,3), d (G,P,3)."""
+    safe = jnp.where(jnp.abs(d) < _EPS, jnp.where(d < 0, -_EPS, _EPS), d)
+    t1 = (-size[:, None, :] - o) / safe
+    t2 = (size[:, None, :] - o) / safe
+    t_near = jnp.minimum(t1, t2)
+    t_enter = jnp.max(t_near, axis=-1)
+    t_exit = jnp.min(jnp.maximum(t1, t2), axis=-1)
+    hit = (t_exit >= t_enter) & (t_enter > 0)
+    face = jnp.argmax(t_near, axis=-1)
+    cos = jnp.abs(jnp.take_along_axis(d, face[..., None], axis=-1)[..., 0])
+    return jnp.where(hit, t_enter, jnp.inf), cos
+
+
+def _cylinder_hits(o, d, size):
+    """Entry distance and |cos| on cylinders along local z (size: radius, half-height)."""
+    radius, half = size[:, None, 0], size[:, None, 1]
+    ox, oy, oz = o[..., 0], o[..., 1], o[..., 2]
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    a = dx * dx + dy * dy
+    b = ox * dx + oy * dy
+    c = ox * ox + oy * oy - radius * radius
+    disc = b * b - a * c
+    t_side = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, _EPS)
+    side_ok = (disc >= 0) & (a > _EPS) & (t_side > 0) & (jnp.abs(oz + t_side * dz) <= half)
+    cos_side = jnp.abs((ox + t_side * dx) * dx + (oy + t_side * dy) * dy) / radius
+    safe_dz = jnp.where(jnp.abs(dz) < _EPS, _EPS, dz)
+    t_cap = (jnp.where(oz > 0, half, -half) - oz) / safe_dz  # the cap facing the origin
+    cap_x, cap_y = ox + t_cap * dx, oy + t_cap * dy
+    cap_ok = (t_cap > 0) & (cap_x * cap_x + cap_y * cap_y <= radius * radius) & (jnp.abs(oz) > half)
+    t_side = jnp.where(side_ok, t_side, jnp.inf)
+    t_cap = jnp.where(cap_ok, t_cap, jnp.inf)
+    return jnp.minimum(t_side, t_cap), jnp.where(t_cap < t_side, jnp.abs(dz), cos_side)
+
+
+def _sphere_hits(o, d, size):
+    """Entry distance and |cos| on spheres (size: radius)."""
+    radius = size[:, None, 0]
+    b = jnp.sum(o * d, axis=-1)
+    c = jnp.sum(o * o, axis=-1) - radius * radius
+    disc = b * b - c
+    t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
+    hit = (disc >= 0) & (t > 0)
+    cos = jnp.abs(jnp.sum((o + t[..., None] * d) * d, axis=-1)) / radius
+    return jnp.where(hit, t, jnp.inf), cos
+
+
+_HITS = {"box": _box_hits, "cylinder": _cylinder_hits, "sphere": _sphere_hits}
+
+
+def _group_geoms(model: mujoco.MjModel, mask: np.ndarray) -> tuple[_GeomGroup, ...]:
+    groups = []
+    for type_id, kind in _SUPPORTED.items():
+        ids = np.flatnonzero(mask & (model.geom_type == type_id))
+        if ids.size:
+            groups.append(_GeomGroup(kind, ids, model.geom_size[ids].astype(np.float32)))
+    return tuple(groups)
+
+
+def _cast_groups(groups, geom_xpos, geom_xmat, origin, directions):
+    """Nearest hit over groups of geoms: (geom_id or -1, depth or inf, |cos| of incidence)."""
+    if not groups:
+        num_rays = directions.shape[0]
+        return jnp.full(num_rays, -1, jnp.int32), jnp.full(num_rays, jnp.inf), jnp.zeros(num_rays)
+    depths, cosines = [], []
+    for group in groups:
+        pos, rot = geom_xpos[group.ids], geom_xmat[group.ids]  # (G, 3), (G, 3, 3)
+        local_origin = jnp.einsum("gj,gjk->gk", origin - pos, rot)[:, None, :]  # (G, 1, 3)
+        local_dirs = jnp.einsum("pj,gjk->gpk", directions, rot)  # (G, P, 3)
+        t, cos = _HITS[group.kind](local_origin, local_dirs, jnp.asarray(group.sizes))
+        depths.append(t)
+        cosines.append(cos)
+    depth = jnp.concatenate(depths, axis=0)  # (G_total, P)
+    cosine = jnp.concatenate(cosines, axis=0)
+    ids = jnp.asarray(np.concatenate([g.ids for g in groups]).astype(np.int32))
+    nearest = jnp.argmin(depth, axis=0)  # (P,)
+    best = jnp.take_along_axis(depth, nearest[None], axis=0)[0]
+    cos = jnp.take_along_axis(cosine, nearest[None], axis=0)[0]
+    hit = jnp.isfinite(best)
+    return jnp.where(hit, ids[nearest], -1), best, jnp.where(hit, cos, 0.0)
+
+
+class Renderer:
+    """Renders the scene's camera with rays against its primitive geoms, in pure JAX.
+
+    All methods are pure functions of the geom poses and are safe under `jit` and `vmap`.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config: RenderConfig = RenderConfig()):
+        self.config = config
+        self._model = model
+        visible = (model.geom_group < _VISIBLE_GROUPS) & (model.geom_rgba[:, 3] > 0)
+        unsupported = np.flatnonzero(visible & ~np.isin(model.geom_type, list(_SUPPORTED)))
+        if unsupported.size:
+            names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(i)) or f"#{i}" for i in unsupported]
+            raise ValueError(f"renderer: visible geoms of unsupported type (box, cylinder, sphere only): {names}")
+        # Geoms of the world body never move, and neither does the camera: their layer of the
+        # observation is computed once here and composited by depth with the moving geoms.
+        static = model.geom_bodyid == 0
+        self._all_groups = _group_geoms(model, visible)
+        self._moving_groups = _group_geoms(model, visible & ~static)
+        rgba = np.where(
+            (model.geom_matid >= 0)[:, None], model.mat_rgba[np.maximum(model.geom_matid, 0)], model.geom_rgba
+        )
+        self._albedo = (rgba[:, :3] @ np.array([0.299, 0.587, 0.114])).astype(np.float32)
+        self._origin, self._directions = self._observation_rays()
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        static_xpos = np.asarray(data.geom_xpos, np.float32)
+        static_xmat = np.asarray(data.geom_xmat, np.float32).reshape(-1, 3, 3)
+        static_hits = _cast_groups(
+            _group_geoms(model, visible & static), static_xpos, static_xmat, self._origin, self._directions
+        )
+        self._static_layer = tuple(np.asarray(x) for x in static_hits)
+
+    def _observation_rays(self):
+        cfg = self.config
+        x, y, w, h = cfg.roi
+        n = cfg.image_size * cfg.supersample
+        u = x + (np.arange(n) + 0.5) * (w / n)
+        v = y + (np.arange(n) + 0.5) * (h / n)
+        uu, vv = np.meshgrid(u, v)  # (n, n), row-major: rows are v
+        pixels = np.stack([uu.ravel(), vv.ravel()], axis=-1)
+        return camera_rays(self._model, cfg.camera, cfg.frame_width, cfg.frame_height, pixels)
+
+    def cast(self, geom_xpos, geom_xmat, origin=None, directions=None):
+        """Casts rays against the visible geoms.
+
+        Args:
+            geom_xpos: (ngeom, 3) geom positions in the world.
+            geom_xmat: (ngeom, 3, 3) geom rotations (local to world).
+            origin, directions: the rays; by default the observation's ROI samples.
+
+        Returns:
+            geom_id: (P,) int32, the first geom each ray hits, -1 for none.
+            depth: (P,) distance along the ray, inf for none.
+            shade: (P,) gray level in [0, 1] (0 for none).
+        """
+        origin = self._origin if origin is None else origin
+        directions = self._directions if directions is None else directions
+        geom_id, depth, cos = _cast_groups(self._all_groups, geom_xpos, geom_xmat, origin, directions)
+        return geom_id, depth, self._shade(geom_id, cos)
+
+    def _shade(self, geom_id, cos):
+        albedo = jnp.asarray(self._albedo)[jnp.maximum(geom_id, 0)]
+        shade = albedo * (_AMBIENT + _DIFFUSE * jnp.clip(cos, 0.0, 1.0))
+        return jnp.where(geom_id >= 0, shade, 0.0)
+
+    def observation_layer(self, geom_xpos, geom_xmat):
+        """Like `cast` on the observation's rays, with the static geoms' layer precomputed."""
+        static_id, static_depth, static_cos = (jnp.asarray(x) for x in self._static_layer)
+        geom_id, depth, cos = _cast_groups(self._moving_groups, geom_xpos, geom_xmat, self._origin, self._directions)
+        in_front = depth < static_depth
+        geom_id = jnp.where(in_front, geom_id, static_id)
+        cos = jnp.where(in_front, cos, static_cos)
+        return geom_id, jnp.minimum(depth, static_depth), self._shade(geom_id, cos)
+
+    def frame(self, geom_xpos, geom_xmat) -> jax.Array:
+        """The observation frame: the ROI in grayscale, (image_size, image_size) uint8."""
+        cfg = self.config
+        _, _, shade = self.observation_layer(geom_xpos, geom_xmat)
+        s, n = cfg.supersample, cfg.image_size
+        image = shade.reshape(n, s, n, s).mean(axis=(1, 3))
+        return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
+
+    def segmentation(self, geom_xpos, geom_xmat, width: int | None = None, height: int | None = None):
+        """Geom ids of the full camera frame at one ray per pixel centre, (height, width) int32."""
+        width = width or self.config.frame_width
+        height = height or self.config.frame_height
+        uu, vv = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+        pixels = np.stack([uu.ravel(), vv.ravel()], axis=-1)
+        origin, directions = camera_rays(self._model, self.config.camera, width, height, pixels)
+        geom_id, _, _ = self.cast(geom_xpos, geom_xmat, origin, directions)
+        return geom_id.reshape(height, width)
+
+    def full_frame(self, geom_xpos, geom_xmat, width: int | None = None, height: int | None = None):
+        """The whole camera frame in grayscale at one ray per pixel, (height, width) uint8."""
+        width = width or self.config.frame_width
+        height = height or self.config.frame_height
+        uu, vv = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+        pixels = np.stack([uu.ravel(), vv.ravel()], axis=-1)
+        origin, directions = camera_rays(self._model, self.config.camera, width, height, pixels)
+        _, _, shade = self.cast(geom_xpos, geom_xmat, origin, directions)
+        return jnp.round(jnp.clip(shade, 0, 1) * 255).astype(jnp.uint8).reshape(height, width)
