@@ -36,7 +36,7 @@ _SUPPORTED = {
 def geom_poses(data) -> tuple[jax.Array, jax.Array]:
     """World positions (ngeom, 3) and rotations (ngeom, 3, 3) of an mjx.Data or MjData."""
     xpos = jnp.asarray(data.geom_xpos)
-    return xpos, jnp.asarray(data.geom_xmat).reshape(xpos.shape[:-1] + (3, 3))
+    return xpos, jnp.asarray(data.geom_xmat).reshape((*xpos.shape[:-1], 3, 3))
 
 
 def camera_rays(model: mujoco.MjModel, camera: str, width: int, height: int, pixels_uv: np.ndarray):

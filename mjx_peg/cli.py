@@ -1,0 +1,78 @@
+"""The `mjx-peg` command: one entry point, a subcommand per job.
+
+    mjx-peg train [OPTIONS]          train a policy (see `mjx-peg train --help`)
+    mjx-peg eval CHECKPOINT          evaluate a checkpoint's greedy policy
+    mjx-peg bench env|train          benchmarks
+    mjx-peg scene --write            regenerate the shipped scene files
+
+Every subcommand exits with status 2 and a one-line message on bad input.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# Subcommand -> "module:function"; each function takes the remaining argv and returns an
+# exit status. Modules are imported on demand so `mjx-peg --help` stays fast.
+SUBCOMMANDS = {
+    "train": ("train.cli:train_main", "train a Double DQN policy on batched MJX envs"),
+    "eval": ("train.cli:eval_main", "evaluate a checkpoint's greedy policy"),
+    "bench": ("mjx_peg.bench:main", "benchmarks: `bench env`, `bench train`"),
+    "scene": ("mjx_peg.cli:scene_main", "regenerate or check the shipped MJCF scene files"),
+}
+
+
+class UsageError(Exception):
+    """Bad input from the command line or a file it names: exit status 2."""
+
+
+def scene_main(argv: list[str]) -> int:
+    """`mjx-peg scene --write | --check`."""
+    from mjx_peg import scene
+    from mjx_peg.dimensions import scene_dimensions
+
+    if argv == ["--write"]:
+        for path in scene.write_assets():
+            print(f"wrote {path}")
+        return 0
+    if argv == ["--check"]:
+        stale = [
+            str(scene.asset_path(layout))
+            for layout in ("paper", "fls")
+            if scene.asset_path(layout).read_text() != scene.build_scene_xml(scene_dimensions(layout))
+        ]
+        if stale:
+            raise UsageError(f"stale scene file(s), run `mjx-peg scene --write`: {', '.join(stale)}")
+        print("scene files are current")
+        return 0
+    raise UsageError("usage: mjx-peg scene --write | --check")
+
+
+def _usage() -> str:
+    lines = ["usage: mjx-peg SUBCOMMAND [ARGS]", "", "subcommands:"]
+    lines += [f"  {name:<8} {help_}" for name, (_, help_) in SUBCOMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs a subcommand; returns its exit status (2 for bad input)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        print(f"mjx-peg: unknown subcommand {name!r}\n{_usage()}", file=sys.stderr)
+        return 2
+    module_name, function_name = SUBCOMMANDS[name][0].split(":")
+    function = getattr(importlib.import_module(module_name), function_name)
+    try:
+        return int(function(rest) or 0)
+    except (UsageError, ValueError, FileNotFoundError) as error:
+        print(f"mjx-peg {name}: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
