@@ -1,0 +1,217 @@
+"""Checkpoints: the full training state for resuming, and small policies for deployment.
+
+A run folder holds
+    config.json            the TrainConfig of the run
+    checkpoints/EPOCH/     orbax: networks, optimizer, replay, envs, RNG, counters (resume)
+    policy/                the latest evaluated policy: orbax params + policy.json
+A policy folder is all the interactive runtime needs: `load_policy` rebuilds the network from
+policy.json's configs, without the training loop. Orbax writes each checkpoint into a
+temporary folder and renames it when complete, and `export_policy` swaps folders the same
+way, so a kill during a save leaves the previous checkpoint loadable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+import shutil
+import typing
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+
+from mjx_peg.config import EnvConfig, RenderConfig
+from mjx_peg.task import NUM_ACTIONS, action_table
+from train.config import NetworkConfig, TrainConfig
+from train.networks import QNetwork
+
+POLICY_FORMAT = 1
+POLICY_FILE = "policy.json"
+CONFIG_FILE = "config.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or policy folder is missing, incomplete or corrupt."""
+
+
+# ------------------------------------------------------------------------------------
+# Configs as JSON
+# ------------------------------------------------------------------------------------
+def config_to_dict(config) -> dict:
+    """A (nested) config dataclass as plain JSON-able data."""
+    return dataclasses.asdict(config)
+
+
+def _from_dict(cls, data: dict):
+    if not isinstance(data, dict):
+        raise ValueError(f"{cls.__name__}: expected an object, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - fields
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown field(s) {sorted(unknown)}")
+    kwargs = {}
+    for name, value in data.items():
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            value = _from_dict(hint, value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def env_config_from_dict(data: dict) -> EnvConfig:
+    return _from_dict(EnvConfig, data)
+
+
+def train_config_from_dict(data: dict) -> TrainConfig:
+    return _from_dict(TrainConfig, data)
+
+
+def write_json_atomic(path: pathlib.Path, payload: dict) -> None:
+    """Writes JSON to a temporary file and renames it over `path`."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+# ------------------------------------------------------------------------------------
+# Full training state (resume)
+# ------------------------------------------------------------------------------------
+class RunCheckpoints:
+    """Full-state checkpoints of one run, by epoch."""
+
+    def __init__(self, run_dir: pathlib.Path, keep: int):
+        self.directory = pathlib.Path(run_dir).absolute() / "checkpoints"
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
+        self._manager = ocp.CheckpointManager(self.directory, options=options)
+
+    def latest_epoch(self) -> int | None:
+        return self._manager.latest_step()
+
+    def save(self, epoch: int, state) -> None:
+        """Saves and waits for the save to finish (orbax saves asynchronously)."""
+        self._manager.save(epoch, args=ocp.args.StandardSave(_nonempty_leaves(state)), force=True)
+        self._manager.wait_until_finished()
+
+    def restore(self, epoch: int, abstract_state):
+        """Restores the state saved at `epoch` with the shapes and shardings of `abstract_state`."""
+        leaves, treedef = jax.tree.flatten(abstract_state)
+        try:
+            saved = self._manager.restore(epoch, args=ocp.args.StandardRestore(_nonempty_leaves(abstract_state)))
+        except (FileNotFoundError, ValueError, KeyError) as error:
+            raise CheckpointError(f"checkpoint {self.directory / str(epoch)}: cannot restore: {error}") from None
+        restored = [
+            saved[str(i)] if str(i) in saved else jax.device_put(np.zeros(leaf.shape, leaf.dtype), leaf.sharding)
+            for i, leaf in enumerate(leaves)
+        ]
+        return jax.tree.unflatten(treedef, restored)
+
+    def close(self) -> None:
+        self._manager.close()
+
+
+def _nonempty_leaves(tree) -> dict:
+    """The tree's leaves by flat index, without the zero-size ones orbax cannot save."""
+    return {str(i): leaf for i, leaf in enumerate(jax.tree.leaves(tree)) if np.prod(leaf.shape) > 0}
+
+
+# ------------------------------------------------------------------------------------
+# Policies (deployment)
+# ------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """A trained Q-network and the env it was trained for."""
+
+    network_config: NetworkConfig
+    env_config: EnvConfig
+    params: dict
+    metadata: dict
+
+    @property
+    def network(self) -> QNetwork:
+        return QNetwork(self.network_config, NUM_ACTIONS)
+
+    def q_values(self, obs):
+        """Action values for observations (..., H, W, stack) uint8."""
+        return self.network.apply(self.params, obs)
+
+    def act(self, obs) -> jax.Array:
+        """Greedy action indices."""
+        return jnp.argmax(self.q_values(obs), axis=-1)
+
+
+def _abstract_params(network_config: NetworkConfig, render: RenderConfig):
+    network = QNetwork(network_config, NUM_ACTIONS)
+    obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
+    return jax.eval_shape(network.init, jax.random.PRNGKey(0), obs)
+
+
+def export_policy(path: pathlib.Path, params, config: TrainConfig, metadata: dict) -> None:
+    """Writes a policy folder (params + policy.json), replacing any old one atomically."""
+    path = pathlib.Path(path).absolute()
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    checkpointer = ocp.StandardCheckpointer()
+    checkpointer.save(tmp / "params", jax.device_get(params))
+    checkpointer.wait_until_finished()
+    sidecar = {
+        "format": POLICY_FORMAT,
+        "network": config_to_dict(config.network),
+        "env": config_to_dict(config.env),
+        "num_actions": NUM_ACTIONS,
+        "action_table": action_table(config.env.dx_mm, config.env.dy_mm, config.env.droll_deg).tolist(),
+        "metadata": metadata,
+    }
+    write_json_atomic(tmp / POLICY_FILE, sidecar)
+    old = path.with_name(f".{path.name}.old-{os.getpid()}")
+    if path.exists():
+        os.replace(path, old)
+    os.replace(tmp, path)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def load_policy(path: str | os.PathLike) -> Policy:
+    """Loads a policy folder (or a run folder, using its `policy/`).
+
+    Raises:
+        CheckpointError: naming the path, if it is missing, incomplete or corrupt.
+    """
+    path = pathlib.Path(path).absolute()
+    if (path / "policy" / POLICY_FILE).is_file() and not (path / POLICY_FILE).is_file():
+        path = path / "policy"
+    sidecar_path = path / POLICY_FILE
+    if not path.exists():
+        raise CheckpointError(f"checkpoint {path}: no such file or directory")
+    if not sidecar_path.is_file():
+        raise CheckpointError(f"checkpoint {path}: not a policy folder (no {POLICY_FILE})")
+    try:
+        sidecar = json.loads(sidecar_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise CheckpointError(f"checkpoint {sidecar_path}: malformed JSON: {error}") from None
+    try:
+        if sidecar.get("format") != POLICY_FORMAT:
+            raise ValueError(f"unsupported format {sidecar.get('format')!r} (expected {POLICY_FORMAT})")
+        if sidecar.get("num_actions") != NUM_ACTIONS:
+            raise ValueError(f"num_actions is {sidecar.get('num_actions')!r}, expected {NUM_ACTIONS}")
+        network_config = _from_dict(NetworkConfig, sidecar["network"])
+        env_config = env_config_from_dict(sidecar["env"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"checkpoint {sidecar_path}: invalid sidecar: {error}") from None
+    params_path = path / "params"
+    if not params_path.is_dir():
+        raise CheckpointError(f"checkpoint {path}: missing params/")
+    abstract = _abstract_params(network_config, env_config.render)
+    try:
+        params = ocp.StandardCheckpointer().restore(params_path, abstract)
+    except Exception as error:  # orbax raises many kinds for damaged files
+        first_line = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise CheckpointError(f"checkpoint {params_path}: corrupt or incompatible params: {first_line}") from None
+    params = jax.tree.map(np.asarray, params)
+    return Policy(network_config, env_config, params, sidecar.get("metadata", {}))

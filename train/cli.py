@@ -1,0 +1,116 @@
+"""`mjx-peg train` and `mjx-peg eval`, built with tyro from the config dataclasses."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+
+import tyro
+
+from train.config import PRESETS, TrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainCommand:
+    """Train a Double DQN policy on batched MJX envs."""
+
+    config: TrainConfig = PRESETS["cpu"]
+    """The run's configuration (start from --preset, override any field)."""
+    run_dir: str = "runs/default"
+    """Folder for the run's config, logs, checkpoints and policy; never overwritten."""
+    resume: bool = False
+    """Continue the run in --run-dir from its latest checkpoint."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalCommand:
+    """Evaluate a checkpoint's greedy policy on fresh episodes."""
+
+    checkpoint: tyro.conf.Positional[str]
+    """A policy folder (or a run folder, for its policy/)."""
+    episodes: int = 256
+    """Fresh episodes to run (all start positions, random yaws)."""
+    seed: int = 12345
+    """Seed of the episodes' start states."""
+
+
+def _split_preset(argv: list[str]) -> tuple[str, list[str]]:
+    rest, preset = [], "cpu"
+    i = 0
+    while i < len(argv):
+        if argv[i] == "--preset" and i + 1 < len(argv):
+            preset = argv[i + 1]
+            i += 2
+            continue
+        if argv[i].startswith("--preset="):
+            preset = argv[i].split("=", 1)[1]
+            i += 1
+            continue
+        rest.append(argv[i])
+        i += 1
+    if preset not in PRESETS:
+        from mjx_peg.cli import UsageError
+
+        raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+    return preset, rest
+
+
+def train_main(argv: list[str]) -> int:
+    """`mjx-peg train [--preset cpu|gpu|tiny] [--run-dir DIR] [--resume] [--config.FIELD VALUE ...]`."""
+    from mjx_peg.cli import UsageError
+    from train.run import TrainingError, run_training
+
+    preset, rest = _split_preset(argv)
+    command = tyro.cli(
+        TrainCommand,
+        args=rest,
+        default=TrainCommand(config=PRESETS[preset]),
+        prog="mjx-peg train",
+        description="Train a Double DQN policy. Presets: " + ", ".join(PRESETS),
+    )
+    try:
+        result = run_training(command.config, command.run_dir, resume=command.resume, baseline_episodes=256)
+    except (FileExistsError, FileNotFoundError) as error:
+        raise UsageError(str(error)) from None
+    except TrainingError as error:
+        print(f"mjx-peg train: {error}", file=sys.stderr)
+        return 1
+    from train.logs import format_eval_table
+
+    print(f"\nrun {result.run_dir}: {result.epochs} epochs, {result.env_steps} env steps, {result.wall_seconds:.0f} s")
+    if result.final_eval:
+        print("greedy policy (final evaluation):")
+        print(format_eval_table(result.final_eval))
+        print(f"random policy success rate: {result.random_success:.1%} (256 episodes)")
+        print(f"greedy policy success rate: {result.final_eval['success_rate']:.1%}")
+    print(f"policy: {result.run_dir / 'policy'}")
+    return 0
+
+
+def eval_main(argv: list[str]) -> int:
+    """`mjx-peg eval CHECKPOINT [--episodes N] [--seed S]`: prints the evaluation table."""
+
+    from train.checkpoint import load_policy
+    from train.logs import eval_summary, format_eval_table
+    from train.loop import Trainer, random_policy_success
+
+    command = tyro.cli(EvalCommand, args=argv, prog="mjx-peg eval")
+    if command.episodes <= 0:
+        raise ValueError("--episodes: must be positive")
+    policy = load_policy(command.checkpoint)
+    config = TrainConfig(
+        env=policy.env_config,
+        network=policy.network_config,
+        num_envs=1,
+        buffer_size=64,
+        batch_size=1,
+        learning_starts=0,
+    )
+    trainer = Trainer(config, devices=[__import__("jax").local_devices()[0]])
+    result = trainer.evaluate(policy.params, seed=command.seed, num_episodes=command.episodes)
+    summary = eval_summary(result, policy.env_config.start_positions)
+    print(f"checkpoint {command.checkpoint}: {command.episodes} fresh episodes (seed {command.seed})")
+    print(format_eval_table(summary))
+    baseline = random_policy_success(trainer, command.seed, command.episodes)
+    print(f"random policy success rate: {baseline:.1%}")
+    return 0

@@ -1,0 +1,170 @@
+"""Configuration of the trainer: frozen dataclasses with a docstring per field, and presets."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from mjx_peg.config import EnvConfig
+
+
+def _require(condition: bool, field: str, message: str) -> None:
+    if not condition:
+        raise ValueError(f"{field}: {message}")
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    """The Q-network: a Nature-DQN-like convolutional torso and a linear head."""
+
+    conv_features: tuple[int, ...] = (32, 64, 64)
+    """Output channels of each convolution."""
+    conv_kernels: tuple[int, ...] = (8, 4, 3)
+    """Kernel size of each convolution."""
+    conv_strides: tuple[int, ...] = (4, 2, 1)
+    """Stride of each convolution."""
+    hidden: int = 512
+    """Width of the dense layer after the torso."""
+
+    def __post_init__(self):
+        n = len(self.conv_features)
+        _require(n > 0, "conv_features", "needs at least one convolution")
+        _require(len(self.conv_kernels) == n, "conv_kernels", f"needs {n} entries, one per convolution")
+        _require(len(self.conv_strides) == n, "conv_strides", f"needs {n} entries, one per convolution")
+        _require(all(f > 0 for f in self.conv_features), "conv_features", "must be positive")
+        _require(all(k > 0 for k in self.conv_kernels), "conv_kernels", "must be positive")
+        _require(all(s > 0 for s in self.conv_strides), "conv_strides", "must be positive")
+        _require(self.hidden > 0, "hidden", "must be positive")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Double DQN on batched MJX rollouts."""
+
+    env: EnvConfig = EnvConfig()
+    """The environment (the paper's MDP)."""
+    network: NetworkConfig = NetworkConfig()
+    """The Q-network."""
+    seed: int = 0
+    """Seed of everything random in the run."""
+    num_envs: int = 32
+    """Environments stepped in parallel (split over all local devices)."""
+    rollout_steps: int = 16
+    """Steps of every env per epoch, before the epoch's gradient steps."""
+    total_env_steps: int = 200_000
+    """Training stops after this many env steps (all envs together)."""
+    replay_ratio: float = 0.25
+    """Gradient steps per env step; an epoch makes round(replay_ratio * num_envs * rollout_steps)."""
+    buffer_size: int = 100_000
+    """Replay capacity in transitions (all envs together); frames are stored once."""
+    learning_starts: int = 5_000
+    """Env steps collected before the first gradient step."""
+    batch_size: int = 128
+    """Transitions per gradient step."""
+    learning_rate: float = 3e-4
+    """Adam's step size."""
+    max_grad_norm: float = 10.0
+    """Gradients are clipped to this global norm."""
+    gamma: float = 0.95
+    """Discount factor (the paper's 0.95)."""
+    reward_scale: float = 0.01
+    """Rewards (mm^2 or deg^2, Eq. 1) are multiplied by this before learning."""
+    target_update: str = "hard"
+    """"hard": copy the online network every `target_period` gradient steps; "polyak"."""
+    target_period: int = 500
+    """Gradient steps between hard target copies."""
+    polyak_tau: float = 0.005
+    """Step of the Polyak average, with target_update="polyak"."""
+    huber_delta: float = 1.0
+    """Delta of the Huber loss on the TD error."""
+    epsilon_start: float = 1.0
+    """Exploration rate at the start."""
+    epsilon_end: float = 0.05
+    """Exploration rate after the decay."""
+    epsilon_decay_steps: int = 60_000
+    """Env steps over which epsilon decays linearly."""
+    eval_every: int = 20
+    """Epochs between evaluations of the greedy policy (and checkpoints)."""
+    eval_envs: int = 64
+    """Fresh episodes per evaluation."""
+    checkpoint_every: int = 20
+    """Epochs between checkpoints (full state: networks, optimizer, replay, envs)."""
+    keep_checkpoints: int = 2
+    """Full checkpoints kept on disk."""
+    stop_at_success: float = 1.1
+    """Stop once an evaluation's greedy success rate reaches this (above 1: never)."""
+
+    def __post_init__(self):
+        for name in ("num_envs", "rollout_steps", "total_env_steps", "buffer_size", "batch_size", "target_period"):
+            _require(getattr(self, name) > 0, name, "must be positive")
+        for name in ("eval_every", "eval_envs", "checkpoint_every", "keep_checkpoints", "epsilon_decay_steps"):
+            _require(getattr(self, name) > 0, name, "must be positive")
+        _require(self.learning_starts >= 0, "learning_starts", "must be non-negative")
+        _require(self.replay_ratio > 0, "replay_ratio", "must be positive")
+        _require(self.learning_rate > 0, "learning_rate", "must be positive")
+        _require(self.max_grad_norm > 0, "max_grad_norm", "must be positive")
+        _require(0.0 <= self.gamma < 1.0, "gamma", "must be in [0, 1)")
+        _require(self.reward_scale > 0, "reward_scale", "must be positive")
+        _require(self.target_update in ("hard", "polyak"), "target_update", "must be 'hard' or 'polyak'")
+        _require(0.0 < self.polyak_tau <= 1.0, "polyak_tau", "must be in (0, 1]")
+        _require(self.huber_delta > 0, "huber_delta", "must be positive")
+        _require(0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0, "epsilon_start", "need 0 <= end <= start <= 1")
+        window = self.env.render.frame_stack + 1
+        _require(
+            self.buffer_size // self.num_envs >= window + 1,
+            "buffer_size",
+            f"must hold at least {window + 1} steps of each of the {self.num_envs} envs",
+        )
+        _require(self.learning_starts <= self.total_env_steps, "learning_starts", "exceeds total_env_steps")
+
+    @property
+    def steps_per_epoch(self) -> int:
+        """Env steps per epoch, all envs together."""
+        return self.num_envs * self.rollout_steps
+
+    @property
+    def updates_per_epoch(self) -> int:
+        """Gradient steps per epoch."""
+        return max(1, round(self.replay_ratio * self.steps_per_epoch))
+
+    @property
+    def num_epochs(self) -> int:
+        """Epochs in the run."""
+        return -(-self.total_env_steps // self.steps_per_epoch)
+
+
+PRESETS: dict[str, TrainConfig] = {
+    # The README's main command: a 2-core CPU in well under 15 minutes.
+    "cpu": TrainConfig(),
+    # One GPU at scale.
+    "gpu": TrainConfig(
+        num_envs=2048,
+        rollout_steps=8,
+        total_env_steps=3_000_000,
+        replay_ratio=1 / 64,
+        buffer_size=1_000_000,
+        learning_starts=50_000,
+        batch_size=512,
+        learning_rate=5e-4,
+        target_period=200,
+        epsilon_decay_steps=800_000,
+        eval_every=10,
+        eval_envs=1024,
+        checkpoint_every=50,
+        stop_at_success=0.97,
+    ),
+    # A few seconds: for tests and smoke runs.
+    "tiny": TrainConfig(
+        num_envs=4,
+        rollout_steps=4,
+        total_env_steps=64,
+        replay_ratio=0.125,
+        buffer_size=256,
+        learning_starts=16,
+        batch_size=8,
+        network=NetworkConfig(conv_features=(8, 8), conv_kernels=(8, 4), conv_strides=(4, 2), hidden=32),
+        epsilon_decay_steps=32,
+        eval_every=2,
+        eval_envs=4,
+        checkpoint_every=2,
+    ),
+}

@@ -1,0 +1,116 @@
+"""The run's logs: every finished training episode, and each evaluation, as they happen.
+
+    episodes.csv   one row per finished training episode, in order (the paper's Fig. 2 c, d)
+    eval.jsonl     one JSON object per evaluation
+Both are flushed after every epoch. On resume, rows written after the restored epoch are
+dropped, so the logs of a resumed run equal those of an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+
+import numpy as np
+
+EPISODE_FIELDS = ("episode", "epoch", "env_step", "env", "return", "length", "success", "position")
+
+
+class RunLog:
+    """Appends episodes and evaluations to a run folder."""
+
+    def __init__(self, run_dir: pathlib.Path, resume_epoch: int | None = None):
+        self.episodes_path = run_dir / "episodes.csv"
+        self.eval_path = run_dir / "eval.jsonl"
+        if resume_epoch is None:
+            with self.episodes_path.open("w", newline="") as f:
+                csv.writer(f).writerow(EPISODE_FIELDS)
+            self.eval_path.write_text("")
+            self.num_episodes = 0
+        else:
+            self.num_episodes = self._truncate(resume_epoch)
+        self._episodes = self.episodes_path.open("a", newline="")
+        self._writer = csv.writer(self._episodes)
+        self._eval = self.eval_path.open("a")
+
+    def _truncate(self, epoch: int) -> int:
+        with self.episodes_path.open(newline="") as f:
+            rows = [row for row in csv.DictReader(f) if int(row["epoch"]) <= epoch]
+        with self.episodes_path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, EPISODE_FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+        evals = [line for line in self.eval_path.read_text().splitlines() if line.strip()]
+        evals = [line for line in evals if json.loads(line)["epoch"] <= epoch]
+        self.eval_path.write_text("".join(line + "\n" for line in evals))
+        return len(rows)
+
+    def episodes(self, epoch: int, first_env_step: int, num_envs: int, log) -> list[tuple]:
+        """Writes the episodes an epoch finished; returns their rows."""
+        finished = np.asarray(log.finished)  # (rollout_steps, num_envs)
+        steps, envs = np.nonzero(finished)
+        rows = []
+        for t, e in zip(steps, envs, strict=True):
+            rows.append(
+                (
+                    self.num_episodes,
+                    epoch,
+                    first_env_step + (int(t) + 1) * num_envs,
+                    int(e),
+                    float(np.asarray(log.episode_return)[t, e]),
+                    int(np.asarray(log.episode_length)[t, e]),
+                    int(bool(np.asarray(log.success)[t, e])),
+                    int(np.asarray(log.position)[t, e]),
+                )
+            )
+            self.num_episodes += 1
+        self._writer.writerows(rows)
+        self._episodes.flush()
+        return rows
+
+    def evaluation(self, record: dict) -> None:
+        self._eval.write(json.dumps(record, sort_keys=True) + "\n")
+        self._eval.flush()
+
+    def close(self) -> None:
+        self._episodes.close()
+        self._eval.close()
+
+
+def eval_summary(result, positions=(1, 2, 3)) -> dict:
+    """Aggregates an EvalResult: overall and per start position."""
+    success = np.asarray(result.success, bool)
+    position = np.asarray(result.position)
+
+    def stats(mask):
+        n = int(mask.sum())
+        if n == 0:
+            return {"episodes": 0}
+        return {
+            "episodes": n,
+            "success_rate": float(success[mask].mean()),
+            "mean_length": float(np.asarray(result.length)[mask].mean()),
+            "mean_return": float(np.asarray(result.episode_return)[mask].mean()),
+            "final_distance_mm": float(np.asarray(result.final_distance_mm)[mask].mean()),
+            "final_angle_deg": float(np.asarray(result.final_angle_deg)[mask].mean()),
+        }
+
+    summary = stats(np.ones_like(success))
+    summary["per_position"] = {str(p): stats(position == p) for p in positions}
+    return summary
+
+
+def format_eval_table(summary: dict) -> str:
+    """A fixed-width table of an evaluation summary."""
+    header = f"{'position':>8} {'episodes':>8} {'success':>8} {'length':>7} {'return':>8} {'d (mm)':>7} {'angle':>6}"
+    lines = [header]
+    rows = [(p, s) for p, s in summary["per_position"].items()] + [("all", summary)]
+    for name, s in rows:
+        if s["episodes"] == 0:
+            continue
+        lines.append(
+            f"{name:>8} {s['episodes']:>8} {s['success_rate']:>8.1%} {s['mean_length']:>7.1f} "
+            f"{s['mean_return']:>8.1f} {s['final_distance_mm']:>7.1f} {s['final_angle_deg']:>6.1f}"
+        )
+    return "\n".join(lines)

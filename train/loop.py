@@ -1,0 +1,319 @@
+"""The training loop: one jitted epoch of batched rollouts and Double DQN updates.
+
+`Trainer(config)` builds the pure functions; `init(key) -> TrainState` and
+`epoch(TrainState) -> (TrainState, EpochLog)` never return to Python inside an epoch: the
+rollout is a `lax.scan` over env steps, the updates a `lax.scan` over gradient steps, and
+epsilon and the target update live in the graph. Envs, their replay columns and the batch are
+sharded over all local devices along the env axis; the networks are replicated, and the loss,
+a mean over the sharded batch, makes XLA average the gradients across devices.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from mjx_peg import make_env
+from mjx_peg.env import State
+from train.config import TrainConfig
+from train.losses import ddqn_loss
+from train.networks import QNetwork
+from train.replay import FrameReplay, Item, ReplayState
+
+
+@struct.dataclass
+class TrainState:
+    params: dict
+    target_params: dict
+    opt_state: optax.OptState
+    env_state: State  # batched over num_envs
+    replay: ReplayState
+    episode_return: jax.Array  # (num_envs,) return so far of each env's current episode
+    rng: jax.Array  # uint32 (2,)
+    env_steps: jax.Array  # int32, all envs together
+    grad_steps: jax.Array  # int32
+    epoch: jax.Array  # int32, epochs completed
+
+
+@struct.dataclass
+class EpochLog:
+    """What an epoch reports; per-step arrays are (rollout_steps, num_envs)."""
+
+    finished: jax.Array  # an episode ended at this step
+    episode_return: jax.Array  # its return (Eq. 1 units), valid where finished
+    episode_length: jax.Array
+    success: jax.Array
+    position: jax.Array
+    loss: jax.Array  # mean loss of the epoch's gradient steps (nan before learning starts)
+    q_mean: jax.Array
+    epsilon: jax.Array
+    learning: jax.Array  # gradient steps ran this epoch
+
+
+@struct.dataclass
+class EvalResult:
+    """Per-episode results of a greedy evaluation, each (num_episodes,)."""
+
+    success: jax.Array
+    length: jax.Array
+    episode_return: jax.Array
+    final_distance_mm: jax.Array
+    final_angle_deg: jax.Array
+    position: jax.Array
+
+
+class Trainer:
+    """Double DQN on batched MJX envs; see the module docstring."""
+
+    def __init__(self, config: TrainConfig, devices=None):
+        self.config = config
+        self.env = make_env(config.env)
+        self.network = QNetwork(config.network, self.env.num_actions)
+        devices = list(devices if devices is not None else jax.local_devices())
+        if config.num_envs % len(devices):
+            raise ValueError(f"num_envs: {config.num_envs} is not divisible by the {len(devices)} local devices")
+        if config.batch_size % len(devices):
+            raise ValueError(f"batch_size: {config.batch_size} is not divisible by the {len(devices)} local devices")
+        self.mesh = Mesh(np.array(devices), ("data",))
+        render = config.env.render
+        self.replay = FrameReplay(
+            capacity=config.buffer_size,
+            num_envs=config.num_envs,
+            frame_shape=(render.image_size, render.image_size),
+            frame_stack=render.frame_stack,
+        )
+        self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate))
+        self.epsilon = optax.linear_schedule(config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps)
+        self._epoch = None
+        self._evaluate = None
+
+    # ---------------------------------------------------------------------------------
+    # Sharding
+    # ---------------------------------------------------------------------------------
+    def _sharding(self, axis: int | None):
+        if axis is None:
+            return NamedSharding(self.mesh, PartitionSpec())
+        return NamedSharding(self.mesh, PartitionSpec(*([None] * axis), "data"))
+
+    def state_shardings(self, state: TrainState):
+        """Env-axis sharding for envs and replay, replication for everything else."""
+        replicated = self._sharding(None)
+        return TrainState(
+            params=jax.tree.map(lambda _: replicated, state.params),
+            target_params=jax.tree.map(lambda _: replicated, state.target_params),
+            opt_state=jax.tree.map(lambda _: replicated, state.opt_state),
+            env_state=jax.tree.map(lambda _: self._sharding(0), state.env_state),
+            replay=ReplayState(
+                items=jax.tree.map(lambda _: self._sharding(1), state.replay.items),
+                write_index=replicated,
+                count=replicated,
+            ),
+            episode_return=self._sharding(0),
+            rng=replicated,
+            env_steps=replicated,
+            grad_steps=replicated,
+            epoch=replicated,
+        )
+
+    # ---------------------------------------------------------------------------------
+    # Pure functions
+    # ---------------------------------------------------------------------------------
+    def _init(self, rng):
+        cfg = self.config
+        rng, k_net, k_env = jax.random.split(rng, 3)
+        env_state = self.env.batch_reset(k_env, cfg.num_envs)
+        params = self.network.init(k_net, env_state.obs[:1])
+        return TrainState(
+            params=params,
+            target_params=params,
+            opt_state=self.optimizer.init(params),
+            env_state=env_state,
+            replay=self.replay.init(),
+            episode_return=jnp.zeros(cfg.num_envs),
+            rng=rng,
+            env_steps=jnp.zeros((), jnp.int32),
+            grad_steps=jnp.zeros((), jnp.int32),
+            epoch=jnp.zeros((), jnp.int32),
+        )
+
+    def init(self, seed: int | None = None) -> TrainState:
+        """The initial training state, placed on the devices."""
+        rng = jax.random.PRNGKey(self.config.seed if seed is None else seed)
+        shapes = jax.eval_shape(self._init, rng)
+        shardings = self.state_shardings(shapes)
+        return jax.jit(self._init, out_shardings=shardings)(rng)
+
+    def _rollout_step(self, carry, _):
+        state, replay, episode_return, rng, env_steps, params = carry
+        rng, k_random, k_explore = jax.random.split(rng, 3)
+        num_envs = self.config.num_envs
+        q = self.network.apply(params, state.obs)  # (num_envs, num_actions)
+        epsilon = self.epsilon(env_steps)
+        random_actions = jax.random.randint(k_random, (num_envs,), 0, self.env.num_actions)
+        explore = jax.random.uniform(k_explore, (num_envs,)) < epsilon
+        actions = jnp.where(explore, random_actions, jnp.argmax(q, axis=-1)).astype(jnp.int32)
+        next_state = jax.vmap(self.env._step)(state, actions)
+        item = Item(
+            frame=state.obs[..., -1],
+            step_count=state.step_count,
+            action=actions,
+            reward=next_state.reward,
+            terminated=next_state.terminated,
+            is_reset=state.done,
+        )
+        replay = self.replay.add(replay, item)
+        episode_return = jnp.where(state.done, 0.0, episode_return) + next_state.reward
+        log = dict(
+            finished=next_state.done,
+            episode_return=episode_return,
+            episode_length=next_state.step_count,
+            success=next_state.terminated,
+            position=next_state.position,
+        )
+        carry = (next_state, replay, episode_return, rng, env_steps + num_envs, params)
+        return carry, log
+
+    def _loss(self, params, target_params, batch):
+        cfg = self.config
+        q = self.network.apply(params, batch.obs)
+        q_next_online = jax.lax.stop_gradient(self.network.apply(params, batch.next_obs))
+        q_next_target = self.network.apply(target_params, batch.next_obs)
+        discount = cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32))
+        loss, _ = ddqn_loss(
+            q,
+            batch.action,
+            batch.reward * cfg.reward_scale,
+            discount,
+            q_next_online,
+            q_next_target,
+            batch.valid.astype(jnp.float32),
+            cfg.huber_delta,
+        )
+        return loss, jnp.mean(q)
+
+    def _update(self, carry, _):
+        cfg = self.config
+        params, target_params, opt_state, rng, grad_steps, replay = carry
+        rng, k_sample = jax.random.split(rng)
+        batch = self.replay.sample(replay, k_sample, cfg.batch_size)
+        batch = jax.lax.with_sharding_constraint(batch, jax.tree.map(lambda _: self._sharding(0), batch))
+        (loss, q_mean), grads = jax.value_and_grad(self._loss, has_aux=True)(params, target_params, batch)
+        updates, opt_state = self.optimizer.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        grad_steps = grad_steps + 1
+        if cfg.target_update == "hard":
+            target_params = optax.periodic_update(params, target_params, grad_steps, cfg.target_period)
+        else:
+            target_params = optax.incremental_update(params, target_params, cfg.polyak_tau)
+        return (params, target_params, opt_state, rng, grad_steps, replay), (loss, q_mean)
+
+    def _epoch_fn(self, ts: TrainState):
+        cfg = self.config
+        carry = (ts.env_state, ts.replay, ts.episode_return, ts.rng, ts.env_steps, ts.params)
+        carry, logs = jax.lax.scan(self._rollout_step, carry, None, length=cfg.rollout_steps)
+        env_state, replay, episode_return, rng, env_steps, _ = carry
+        rng, k_update = jax.random.split(rng)
+        learning = (env_steps >= cfg.learning_starts) & (self.replay.num_transitions(replay) >= cfg.batch_size)
+
+        def learn(args):
+            params, target_params, opt_state, grad_steps = args
+            update_carry = (params, target_params, opt_state, k_update, grad_steps, replay)
+            update_carry, (losses, q_means) = jax.lax.scan(
+                self._update, update_carry, None, length=cfg.updates_per_epoch
+            )
+            params, target_params, opt_state, _, grad_steps, _ = update_carry
+            return (params, target_params, opt_state, grad_steps), jnp.mean(losses), jnp.mean(q_means)
+
+        def wait(args):
+            return args, jnp.array(jnp.nan, jnp.float32), jnp.array(jnp.nan, jnp.float32)
+
+        (params, target_params, opt_state, grad_steps), loss, q_mean = jax.lax.cond(
+            learning, learn, wait, (ts.params, ts.target_params, ts.opt_state, ts.grad_steps)
+        )
+        new_state = TrainState(
+            params=params,
+            target_params=target_params,
+            opt_state=opt_state,
+            env_state=env_state,
+            replay=replay,
+            episode_return=episode_return,
+            rng=rng,
+            env_steps=env_steps,
+            grad_steps=grad_steps,
+            epoch=ts.epoch + 1,
+        )
+        log = EpochLog(loss=loss, q_mean=q_mean, epsilon=self.epsilon(env_steps), learning=learning, **logs)
+        return new_state, log
+
+    def epoch(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
+        """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps."""
+        if self._epoch is None:
+            shardings = self.state_shardings(ts)
+            self._epoch = jax.jit(self._epoch_fn, out_shardings=(shardings, None), donate_argnums=0)
+        return self._epoch(ts)
+
+    # ---------------------------------------------------------------------------------
+    # Evaluation
+    # ---------------------------------------------------------------------------------
+    def _evaluate_fn(self, params, rng, num_episodes: int) -> EvalResult:
+        env = self.env
+        states = env.batch_reset(rng, num_episodes)
+        start_position = states.position
+        zeros = jnp.zeros(num_episodes)
+        result = (jnp.zeros(num_episodes, bool), zeros, zeros, zeros, zeros)
+
+        def body(carry, _):
+            states, finished, episode_return, result = carry
+            actions = jnp.argmax(self.network.apply(params, states.obs), axis=-1).astype(jnp.int32)
+            nxt = jax.vmap(env._step)(states, actions)
+            episode_return = episode_return + jnp.where(finished, 0.0, nxt.reward)
+            newly = nxt.done & ~finished
+            outcome = (
+                nxt.terminated,
+                nxt.step_count.astype(jnp.float32),
+                episode_return,
+                nxt.distance_mm,
+                nxt.angle_error_deg,
+            )
+            result = tuple(jnp.where(newly, new, old) for new, old in zip(outcome, result, strict=True))
+            return (nxt, finished | nxt.done, episode_return, result), None
+
+        carry = (states, jnp.zeros(num_episodes, bool), zeros, result)
+        (_, _, _, result), _ = jax.lax.scan(body, carry, None, length=self.config.env.max_steps)
+        success, length, episode_return, distance, angle = result
+        return EvalResult(success, length, episode_return, distance, angle, start_position)
+
+    def evaluate(self, params, seed: int, num_episodes: int | None = None) -> EvalResult:
+        """The greedy policy on `num_episodes` fresh episodes (each runs to its end)."""
+        num_episodes = num_episodes or self.config.eval_envs
+        if self._evaluate is None:
+            self._evaluate = jax.jit(self._evaluate_fn, static_argnums=2)
+        return self._evaluate(params, jax.random.PRNGKey(seed), num_episodes)
+
+
+def random_policy_success(trainer: Trainer, seed: int, num_episodes: int) -> float:
+    """Success rate of the uniformly random policy on fresh episodes (the baseline)."""
+    env = trainer.env
+
+    @jax.jit
+    def run(rng):
+        k_reset, k_act = jax.random.split(rng)
+        states = env.batch_reset(k_reset, num_episodes)
+
+        def body(carry, key):
+            states, finished, success = carry
+            actions = jax.random.randint(key, (num_episodes,), 0, env.num_actions)
+            nxt = jax.vmap(env._step)(states, actions)
+            success = success | (nxt.terminated & ~finished)
+            return (nxt, finished | nxt.done, success), None
+
+        keys = jax.random.split(k_act, trainer.config.env.max_steps)
+        init = (states, jnp.zeros(num_episodes, bool), jnp.zeros(num_episodes, bool))
+        (_, _, success), _ = jax.lax.scan(body, init, keys)
+        return jnp.mean(success)
+
+    return float(run(jax.random.PRNGKey(seed)))

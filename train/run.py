@@ -1,0 +1,153 @@
+"""A training run: the outer loop in Python around the jitted epoch, with its side effects.
+
+This is where purity ends: logs, checkpoints, the progress bar and the NaN guard.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+
+import jax
+import numpy as np
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from train.checkpoint import CONFIG_FILE, RunCheckpoints, config_to_dict, export_policy, write_json_atomic
+from train.config import TrainConfig
+from train.logs import RunLog, eval_summary
+from train.loop import Trainer, random_policy_success
+
+
+class TrainingError(RuntimeError):
+    """Training stopped on a numerical problem; the last good checkpoint is kept."""
+
+
+@dataclasses.dataclass
+class RunResult:
+    run_dir: pathlib.Path
+    final_eval: dict
+    random_success: float | None
+    env_steps: int
+    wall_seconds: float
+    epochs: int
+
+
+def _prepare_run_dir(run_dir: pathlib.Path, config: TrainConfig, resume: bool) -> TrainConfig:
+    config_path = run_dir / CONFIG_FILE
+    if resume:
+        if not config_path.is_file():
+            raise FileNotFoundError(f"run dir {run_dir}: nothing to resume (no {CONFIG_FILE})")
+        from train.checkpoint import train_config_from_dict
+
+        return train_config_from_dict(json.loads(config_path.read_text()))
+    if config_path.exists() or (run_dir / "checkpoints").exists():
+        raise FileExistsError(f"run dir {run_dir} already holds a run: pass --resume, or choose another --run-dir")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(config_path, config_to_dict(config))
+    return config
+
+
+def run_training(
+    config: TrainConfig,
+    run_dir: str | pathlib.Path,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after_epochs: int | None = None,
+    baseline_episodes: int | None = None,
+) -> RunResult:
+    """Trains, logging to and checkpointing in `run_dir`.
+
+    Args:
+        config: the run's config (ignored on resume: the run's own config.json is used).
+        run_dir: the run folder; a new run refuses a folder that already holds one.
+        resume: continue from the latest full checkpoint in `run_dir`.
+        progress: show a progress bar.
+        stop_after_epochs: stop early after this many epochs in total (for tests).
+        baseline_episodes: also measure the random policy's success on this many episodes.
+    """
+    started = time.perf_counter()
+    run_dir = pathlib.Path(run_dir)
+    config = _prepare_run_dir(run_dir, config, resume)
+    trainer = Trainer(config)
+    checkpoints = RunCheckpoints(run_dir, config.keep_checkpoints)
+    state = trainer.init()
+    resume_epoch = checkpoints.latest_epoch() if resume else None
+    if resume and resume_epoch is None:
+        raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
+    if resume_epoch is not None:
+        abstract = jax.tree.map(
+            lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), state, trainer.state_shardings(state)
+        )
+        state = checkpoints.restore(resume_epoch, abstract)
+    log = RunLog(run_dir, resume_epoch)
+    print(
+        f"mjx-peg train: {config.num_envs} envs on {len(trainer.mesh.devices.ravel())} {jax.default_backend()} "
+        f"device(s); replay {trainer.replay.capacity} transitions x {trainer.replay.bytes_per_transition()} B "
+        f"= {trainer.replay.capacity * trainer.replay.bytes_per_transition() / 2**20:.1f} MiB; "
+        f"{config.num_epochs} epochs of {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
+        "gradient steps",
+        flush=True,
+    )
+    last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
+    summary: dict = {}
+    epoch = int(state.epoch)
+    recent_success: list[int] = []
+    with Progress(
+        TextColumn("[bold]train"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} epochs"),
+        TextColumn("{task.fields[rate]:>8.0f} env-steps/s"),
+        TextColumn("success {task.fields[success]:>5.1%} (train) {task.fields[greedy]} (greedy)"),
+        TimeElapsedColumn(),
+        disable=not progress,
+    ) as bar:
+        task = bar.add_task("train", total=last_epoch, completed=epoch, rate=0.0, success=0.0, greedy="-")
+        while epoch < last_epoch:
+            tick = time.perf_counter()
+            first_env_step = int(state.env_steps)
+            state, epoch_log = trainer.epoch(state)
+            epoch = int(state.epoch)
+            loss = float(epoch_log.loss)
+            if bool(epoch_log.learning) and not math.isfinite(loss):
+                raise TrainingError(
+                    f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
+                    f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
+                )
+            rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
+            recent_success = (recent_success + [r[6] for r in rows])[-200:]
+            rate = config.steps_per_epoch / (time.perf_counter() - tick)
+            if epoch % config.eval_every == 0 or epoch == last_epoch:
+                result = trainer.evaluate(state.params, seed=config.seed + 1_000_003 * epoch)
+                summary = eval_summary(result, config.env.start_positions)
+                record = {
+                    "epoch": epoch,
+                    "env_steps": int(state.env_steps),
+                    "grad_steps": int(state.grad_steps),
+                    "loss": loss,
+                    "epsilon": float(epoch_log.epsilon),
+                    "wall_seconds": time.perf_counter() - started,
+                    **summary,
+                }
+                log.evaluation(record)
+                export_policy(
+                    run_dir / "policy", state.params, config, {k: record[k] for k in record if k != "per_position"}
+                )
+                bar.update(task, greedy=f"{summary['success_rate']:.1%}")
+                if summary["success_rate"] >= config.stop_at_success:
+                    epoch = last_epoch = epoch  # stop here
+            if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
+                checkpoints.save(epoch, state)
+            bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
+            if summary and summary["success_rate"] >= config.stop_at_success:
+                break
+    if checkpoints.latest_epoch() != epoch:
+        checkpoints.save(epoch, state)
+    checkpoints.close()
+    log.close()
+    random_success = None
+    if baseline_episodes:
+        random_success = random_policy_success(trainer, config.seed + 7, baseline_episodes)
+    return RunResult(run_dir, summary, random_success, int(state.env_steps), time.perf_counter() - started, epoch)
