@@ -94,13 +94,16 @@ def _cylinder_hits(o, d, size):
     radius, half = size[:, None, 0], size[:, None, 1]
     ox, oy, oz = o[..., 0], o[..., 1], o[..., 2]
     dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    # Side: solved about the ray's closest approach to the axis, not as b^2 - ac, which
+    # cancels catastrophically in float32 for a distant camera and millimetre radii.
     a = dx * dx + dy * dy
-    b = ox * dx + oy * dy
-    c = ox * ox + oy * oy - radius * radius
-    disc = b * b - a * c
-    t_side = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(a, _EPS)
-    side_ok = (disc >= 0) & (a > _EPS) & (t_side > 0) & (jnp.abs(oz + t_side * dz) <= half)
-    cos_side = jnp.abs((ox + t_side * dx) * dx + (oy + t_side * dy) * dy) / radius
+    safe_a = jnp.maximum(a, _EPS)
+    t_axis = -(ox * dx + oy * dy) / safe_a
+    qx, qy = ox + t_axis * dx, oy + t_axis * dy
+    chord2 = radius * radius - (qx * qx + qy * qy)  # squared half chord, in the xy plane
+    t_side = t_axis - jnp.sqrt(jnp.maximum(chord2, 0.0) / safe_a)
+    side_ok = (chord2 >= 0) & (a > _EPS) & (t_side > 0) & (jnp.abs(oz + t_side * dz) <= half)
+    cos_side = jnp.sqrt(jnp.maximum(chord2, 0.0) * a) / radius  # |n . d| at the entry point
     safe_dz = jnp.where(jnp.abs(dz) < _EPS, _EPS, dz)
     t_cap = (jnp.where(oz > 0, half, -half) - oz) / safe_dz  # the cap facing the origin
     cap_x, cap_y = ox + t_cap * dx, oy + t_cap * dy
@@ -111,14 +114,14 @@ def _cylinder_hits(o, d, size):
 
 
 def _sphere_hits(o, d, size):
-    """Entry distance and |cos| on spheres (size: radius)."""
+    """Entry distance and |cos| on spheres (size: radius); solved about the closest approach."""
     radius = size[:, None, 0]
-    b = jnp.sum(o * d, axis=-1)
-    c = jnp.sum(o * o, axis=-1) - radius * radius
-    disc = b * b - c
-    t = -b - jnp.sqrt(jnp.maximum(disc, 0.0))
-    hit = (disc >= 0) & (t > 0)
-    cos = jnp.abs(jnp.sum((o + t[..., None] * d) * d, axis=-1)) / radius
+    t_centre = -jnp.sum(o * d, axis=-1)
+    closest = o + t_centre[..., None] * d
+    chord2 = radius * radius - jnp.sum(closest * closest, axis=-1)  # (half chord)^2
+    t = t_centre - jnp.sqrt(jnp.maximum(chord2, 0.0))
+    hit = (chord2 >= 0) & (t > 0)
+    cos = jnp.sqrt(jnp.maximum(chord2, 0.0)) / radius
     return jnp.where(hit, t, jnp.inf), cos
 
 

@@ -68,6 +68,11 @@ class TrainConfig:
     """Discount factor (the paper's 0.95)."""
     reward_scale: float = 0.01
     """Rewards (mm^2 or deg^2, Eq. 1) are multiplied by this before learning."""
+    reward_clip: float | None = 100.0
+    """Raw rewards are clipped to [-reward_clip, reward_clip] before scaling (None: no clip).
+    Eq. 1 jumps where the closest side changes (the angle error can jump by up to 90 degrees:
+    a reward of up to 8100); 100 is the most a continuous step can earn, (10 mm)^2 or
+    (10 deg)^2, so only those jumps are clipped."""
     target_update: str = "hard"
     """"hard": copy the online network every `target_period` gradient steps; "polyak"."""
     target_period: int = 500
@@ -104,6 +109,7 @@ class TrainConfig:
         _require(self.max_grad_norm > 0, "max_grad_norm", "must be positive")
         _require(0.0 <= self.gamma < 1.0, "gamma", "must be in [0, 1)")
         _require(self.reward_scale > 0, "reward_scale", "must be positive")
+        _require(self.reward_clip is None or self.reward_clip > 0, "reward_clip", "must be positive or None")
         _require(self.target_update in ("hard", "polyak"), "target_update", "must be 'hard' or 'polyak'")
         _require(0.0 < self.polyak_tau <= 1.0, "polyak_tau", "must be in (0, 1]")
         _require(self.huber_delta > 0, "huber_delta", "must be positive")
@@ -139,7 +145,7 @@ PRESETS: dict[str, TrainConfig] = {
     "gpu": TrainConfig(
         num_envs=2048,
         rollout_steps=8,
-        total_env_steps=3_000_000,
+        total_env_steps=5_000_000,
         replay_ratio=1 / 64,
         buffer_size=1_000_000,
         learning_starts=50_000,

@@ -183,10 +183,13 @@ class Trainer:
         q_next_online = jax.lax.stop_gradient(self.network.apply(params, batch.next_obs))
         q_next_target = self.network.apply(target_params, batch.next_obs)
         discount = cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32))
+        reward = batch.reward
+        if cfg.reward_clip is not None:
+            reward = jnp.clip(reward, -cfg.reward_clip, cfg.reward_clip)
         loss, _ = ddqn_loss(
             q,
             batch.action,
-            batch.reward * cfg.reward_scale,
+            reward * cfg.reward_scale,
             discount,
             q_next_online,
             q_next_target,

@@ -1,0 +1,104 @@
+"""`mjx-peg bench train`: wall-clock to a greedy success rate, and env-steps/s while learning.
+
+Runs a real training run (a preset, by default "gpu") into a fresh run folder, compilation
+included in the wall-clock, and measures the env-only throughput of the same batch of envs in
+the same process as the baseline for "env-steps/s while learning".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import tempfile
+import time
+
+import jax
+import tyro
+
+from train.config import PRESETS
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainBenchCommand:
+    """Benchmark training: time to a greedy success rate, env-steps/s while learning."""
+
+    preset: str = "gpu"
+    """Training preset to run."""
+    target_success: float = 0.95
+    """Greedy success rate to reach (evaluated every `eval_every` epochs)."""
+    total_env_steps: int | None = None
+    """Override the preset's budget of env steps."""
+    run_dir: str | None = None
+    """Run folder (default: a fresh temporary folder)."""
+    json_out: str | None = None
+    """Write the results to this JSON file."""
+
+
+def env_only_rate(env, num_envs: int, steps: int = 20) -> float:
+    """Env-steps/s of `num_envs` envs stepping with random actions (compiled first)."""
+
+    @jax.jit
+    def run(states, key):
+        def body(states, k):
+            actions = jax.random.randint(k, (num_envs,), 0, env.num_actions)
+            return jax.vmap(env._step)(states, actions), None
+
+        states, _ = jax.lax.scan(body, states, jax.random.split(key, steps))
+        return states
+
+    states = env.batch_reset(jax.random.PRNGKey(0), num_envs)
+    jax.block_until_ready(run(states, jax.random.PRNGKey(1)))
+    tick = time.perf_counter()
+    jax.block_until_ready(run(states, jax.random.PRNGKey(2)))
+    return num_envs * steps / (time.perf_counter() - tick)
+
+
+def main(argv: list[str]) -> int:
+    from mjx_peg.cli import UsageError
+    from train.run import run_training
+
+    command = tyro.cli(TrainBenchCommand, args=argv, prog="mjx-peg bench train")
+    if command.preset not in PRESETS:
+        raise UsageError(f"--preset: unknown preset {command.preset!r}; choose one of {sorted(PRESETS)}")
+    config = dataclasses.replace(PRESETS[command.preset], stop_at_success=command.target_success)
+    if command.total_env_steps:
+        config = dataclasses.replace(config, total_env_steps=command.total_env_steps)
+    run_dir = pathlib.Path(command.run_dir or tempfile.mkdtemp(prefix="mjx-peg-bench-")) / "run"
+    device = jax.devices()[0]
+    started = time.perf_counter()
+    result = run_training(config, run_dir, progress=False, baseline_episodes=1024)
+    wall = time.perf_counter() - started
+    evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines() if line.strip()]
+    reached = next((e for e in evals if e["success_rate"] >= command.target_success), None)
+    from mjx_peg import make_env
+
+    env = make_env(config.env)
+    env_rate = env_only_rate(env, config.num_envs)
+    learning_rate = result.env_steps / result.wall_seconds
+    # Steady state: epochs between the first and the last evaluation, no compile in them.
+    steady = None
+    if len(evals) >= 2:
+        first, last = evals[0], evals[-1]
+        steady = (last["env_steps"] - first["env_steps"]) / max(last["wall_seconds"] - first["wall_seconds"], 1e-9)
+    report = {
+        "device": f"{device.platform}:{device.device_kind}",
+        "preset": command.preset,
+        "num_envs": config.num_envs,
+        "target_success": command.target_success,
+        "seconds_to_target": reached["wall_seconds"] if reached else None,
+        "env_steps_to_target": reached["env_steps"] if reached else None,
+        "final_success": result.final_eval.get("success_rate"),
+        "random_success": result.random_success,
+        "wall_seconds": wall,
+        "env_steps": result.env_steps,
+        "env_steps_per_s_learning_overall": learning_rate,
+        "env_steps_per_s_learning_steady": steady,
+        "env_steps_per_s_env_only": env_rate,
+        "run_dir": str(run_dir),
+    }
+    for key, value in report.items():
+        print(f"{key:>34}: {value}")
+    if command.json_out:
+        pathlib.Path(command.json_out).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
