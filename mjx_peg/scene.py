@@ -63,7 +63,9 @@ def build_scene_xml(dims: SceneDimensions) -> str:
         '  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="3"/>',
         '  <visual><global offwidth="640" offheight="480"/><quality shadowsize="0"/></visual>',
         "  <default>",
-        '    <geom solref="0.004 1" solimp="0.95 0.99 0.0005" friction="1.2 0.01 0.001" condim="4"/>',
+        # Contacts reach full stiffness within 0.2 mm (solimp): the jaws squeezing the light
+        # ring sink about 0.15 mm into its 2 mm wall (0.4 mm with a softer 0.95 0.99 0.5 mm).
+        '    <geom solref="0.004 1" solimp="0.99 0.998 0.0002" friction="1.2 0.01 0.001" condim="4"/>',
         '    <site group="4"/>',
         "  </default>",
         "  <asset>",
@@ -161,16 +163,19 @@ def build_scene_xml(dims: SceneDimensions) -> str:
             "          </body>",
         ]
     lines += ["        </body>", "      </body>", "    </body>", "  </worldbody>", "  <actuator>"]
-    # Critically damped position servos, about 250 rad/s for the arm, stiffer for the jaws.
+    # Position servos near critical damping, about 250 rad/s for the arm (0.08 kg, armature
+    # included, on each slide; 1e-4 kg m^2 on roll) and 160 rad/s for the jaws (2e-5 kg m^2).
+    # With kp explicit and kv implicit at the 2 ms step, kv = 2 sqrt(kp m) still overshoots
+    # by 1%; 5% more damping keeps it under 0.5% and settles a step to 1% in about 20 ms.
     for joint, kp, kv in (
-        ("tool_x", 5000.0, 40.0),
-        ("tool_y", 5000.0, 40.0),
-        ("tool_z", 5000.0, 40.0),
+        ("tool_x", 5000.0, 42.0),
+        ("tool_y", 5000.0, 42.0),
+        ("tool_z", 5000.0, 42.0),
         ("roll", 6.0, 0.05),
         ("wrist_pitch", 6.0, 0.05),
         ("wrist_yaw", 6.0, 0.05),
-        ("jaw_left", 0.5, 0.004),
-        ("jaw_right", 0.5, 0.004),
+        ("jaw_left", 0.5, 0.0063),
+        ("jaw_right", 0.5, 0.0063),
     ):
         lines.append(f'    <position name="{joint}" joint="{joint}" kp="{kp:g}" kv="{kv:g}" inheritrange="1"/>')
     lines += ["  </actuator>", "</mujoco>", ""]

@@ -3,7 +3,7 @@
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="3"/>
   <visual><global offwidth="640" offheight="480"/><quality shadowsize="0"/></visual>
   <default>
-    <geom solref="0.004 1" solimp="0.95 0.99 0.0005" friction="1.2 0.01 0.001" condim="4"/>
+    <geom solref="0.004 1" solimp="0.99 0.998 0.0002" friction="1.2 0.01 0.001" condim="4"/>
     <site group="4"/>
   </default>
   <asset>
@@ -64,13 +64,13 @@
     </body>
   </worldbody>
   <actuator>
-    <position name="tool_x" joint="tool_x" kp="5000" kv="40" inheritrange="1"/>
-    <position name="tool_y" joint="tool_y" kp="5000" kv="40" inheritrange="1"/>
-    <position name="tool_z" joint="tool_z" kp="5000" kv="40" inheritrange="1"/>
+    <position name="tool_x" joint="tool_x" kp="5000" kv="42" inheritrange="1"/>
+    <position name="tool_y" joint="tool_y" kp="5000" kv="42" inheritrange="1"/>
+    <position name="tool_z" joint="tool_z" kp="5000" kv="42" inheritrange="1"/>
     <position name="roll" joint="roll" kp="6" kv="0.05" inheritrange="1"/>
     <position name="wrist_pitch" joint="wrist_pitch" kp="6" kv="0.05" inheritrange="1"/>
     <position name="wrist_yaw" joint="wrist_yaw" kp="6" kv="0.05" inheritrange="1"/>
-    <position name="jaw_left" joint="jaw_left" kp="0.5" kv="0.004" inheritrange="1"/>
-    <position name="jaw_right" joint="jaw_right" kp="0.5" kv="0.004" inheritrange="1"/>
+    <position name="jaw_left" joint="jaw_left" kp="0.5" kv="0.0063" inheritrange="1"/>
+    <position name="jaw_right" joint="jaw_right" kp="0.5" kv="0.0063" inheritrange="1"/>
   </actuator>
 </mujoco>
