@@ -1,5 +1,12 @@
 """mjx-peg: the peg-transfer task of Zhu, Zhang and Lo on MJX, with a pure-JAX renderer."""
 
+import contextlib
+import io
+
+# mujoco.mjx prints a line on import when its optional Warp backend is absent; we use the JAX one.
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx  # noqa: F401
+
 from mjx_peg.config import EnvConfig, RenderConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import Renderer

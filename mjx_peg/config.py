@@ -22,7 +22,7 @@ class RenderConfig:
     """Width in pixels of the camera's full frame (the ROI is given in its pixels)."""
     frame_height: int = 144
     """Height in pixels of the camera's full frame."""
-    roi: tuple[int, int, int, int] = (24, 14, 148, 94)
+    roi: tuple[int, int, int, int] = (40, 24, 118, 76)
     """Region of interest (x, y, width, height) in full-frame pixels; (0, 0) is top left."""
     image_size: int = 64
     """Side of the square grayscale image the ROI is resized to."""

@@ -21,7 +21,7 @@ Rect = tuple[float, float, float, float]  # (x_min, y_min, x_max, y_max)
 class BoardDimensions:
     """The peg board and its pegs."""
 
-    size: tuple[float, float, float] = (96.0, 80.0, 5.0)
+    size: tuple[float, float, float] = (76.0, 60.0, 5.0)
     """Full extent (x, y, z) of the board; it rests on the table."""
     center: Point2 = (0.0, 0.0)
     """Centre of the board on the table."""
@@ -63,7 +63,7 @@ class InstrumentDimensions:
 
     shaft_radius: float = 2.5
     shaft_length: float = 60.0
-    clevis_size: tuple[float, float, float] = (9.0, 3.0, 4.0)
+    clevis_size: tuple[float, float, float] = (13.0, 3.5, 4.0)
     """Full extent of the clevis that carries the jaws; its long side is the opening axis."""
     jaw_length: float = 10.0
     jaw_thickness: float = 1.2
@@ -83,8 +83,8 @@ class InstrumentDimensions:
 class CameraDimensions:
     """The endoscope: a fixed pinhole camera looking down at the board."""
 
-    position: tuple[float, float, float] = (17.0, -55.0, 200.0)
-    look_at: tuple[float, float, float] = (17.0, 0.0, 0.0)
+    position: tuple[float, float, float] = (11.0, -40.0, 200.0)
+    look_at: tuple[float, float, float] = (11.0, 0.0, 0.0)
     fovy_deg: float = 45.0
 
 
@@ -92,13 +92,13 @@ class CameraDimensions:
 class TaskLayout:
     """Where things are: pegs, the paper's positions 1-3, region A, the workspace."""
 
-    pegs: tuple[Point2, ...] = ((-24.0, 18.0), (24.0, 18.0), (0.0, -20.0))
+    pegs: tuple[Point2, ...] = ((-18.0, 12.0), (18.0, 12.0), (0.0, -16.0))
     """Centres of all pegs on the board."""
     positions: tuple[int, ...] = (0, 1, 2)
     """Indices into `pegs` of the paper's positions 1, 2 and 3."""
-    region_a: Rect = (56.0, -20.0, 72.0, 20.0)
+    region_a: Rect = (44.0, -14.0, 54.0, 14.0)
     """Rectangle beside the board where the instrument starts and is reset to."""
-    workspace: Rect = (-44.0, -40.0, 78.0, 40.0)
+    workspace: Rect = (-34.0, -30.0, 58.0, 30.0)
     """Rectangle the tool tip may move in; commands beyond it are clamped."""
     tip_height: float = 40.0
     """Fixed height of the tool tip above the table during coarse control."""

@@ -17,7 +17,7 @@
   </asset>
   <worldbody>
     <light name="top" directional="true" pos="0 0 0.5" dir="0 0 -1"/>
-    <camera name="endoscope" pos="0.017 -0.055 0.2" xyaxes="1 0 -0 0 0.964205 0.265156" fovy="45"/>
+    <camera name="endoscope" pos="0.011 -0.04 0.2" xyaxes="1 0 -0 0 0.980581 0.196116" fovy="45"/>
     <geom name="table" type="box" size="0.2 0.16 0.002" pos="0 0 -0.002" material="table" contype="1" conaffinity="2"/>
     <geom name="board" type="box" size="0.056 0.04 0.0025" pos="0 0 0.0025" material="board" contype="1" conaffinity="2"/>
     <geom name="peg_0" type="cylinder" size="0.002 0.0125" pos="-0.028 0.02 0.0175" material="peg" contype="1" conaffinity="2"/>
@@ -49,7 +49,7 @@
         <body name="wrist" pos="0 0 0.009" gravcomp="1">
           <joint name="wrist_pitch" type="hinge" axis="1 0 0" range="-1.0472 1.0472" armature="1e-4"/>
           <joint name="wrist_yaw" type="hinge" axis="0 1 0" range="-1.0472 1.0472" armature="1e-4"/>
-          <geom name="clevis" type="box" size="0.0045 0.0015 0.002" pos="0 0 -0.002" mass="0.003" material="clevis" contype="4" conaffinity="2"/>
+          <geom name="clevis" type="box" size="0.0065 0.00175 0.002" pos="0 0 -0.002" mass="0.003" material="clevis" contype="4" conaffinity="2"/>
           <site name="tip" pos="0 0 -0.009" size="0.001"/>
           <body name="jaw_left" pos="-0.0021 0 -0.004" gravcomp="1">
             <joint name="jaw_left" type="hinge" axis="0 1 0" range="-0.20944 0.610865" armature="2e-5"/>

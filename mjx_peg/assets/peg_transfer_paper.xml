@@ -17,13 +17,13 @@
   </asset>
   <worldbody>
     <light name="top" directional="true" pos="0 0 0.5" dir="0 0 -1"/>
-    <camera name="endoscope" pos="0.017 -0.055 0.2" xyaxes="1 0 -0 0 0.964205 0.265156" fovy="45"/>
+    <camera name="endoscope" pos="0.011 -0.04 0.2" xyaxes="1 0 -0 0 0.980581 0.196116" fovy="45"/>
     <geom name="table" type="box" size="0.2 0.16 0.002" pos="0 0 -0.002" material="table" contype="1" conaffinity="2"/>
-    <geom name="board" type="box" size="0.048 0.04 0.0025" pos="0 0 0.0025" material="board" contype="1" conaffinity="2"/>
-    <geom name="peg_0" type="cylinder" size="0.002 0.0125" pos="-0.024 0.018 0.0175" material="peg" contype="1" conaffinity="2"/>
-    <geom name="peg_1" type="cylinder" size="0.002 0.0125" pos="0.024 0.018 0.0175" material="peg" contype="1" conaffinity="2"/>
-    <geom name="peg_2" type="cylinder" size="0.002 0.0125" pos="0 -0.02 0.0175" material="peg" contype="1" conaffinity="2"/>
-    <body name="ring" pos="-0.024 0.018 0.008">
+    <geom name="board" type="box" size="0.038 0.03 0.0025" pos="0 0 0.0025" material="board" contype="1" conaffinity="2"/>
+    <geom name="peg_0" type="cylinder" size="0.002 0.0125" pos="-0.018 0.012 0.0175" material="peg" contype="1" conaffinity="2"/>
+    <geom name="peg_1" type="cylinder" size="0.002 0.0125" pos="0.018 0.012 0.0175" material="peg" contype="1" conaffinity="2"/>
+    <geom name="peg_2" type="cylinder" size="0.002 0.0125" pos="0 -0.016 0.0175" material="peg" contype="1" conaffinity="2"/>
+    <body name="ring" pos="-0.018 0.012 0.008">
       <freejoint name="ring_free"/>
       <geom name="ring_wall_0" type="box" size="0.001 0.0138564 0.003" pos="0.007 0 0" euler="0 0 0" mass="0.000666667" material="ring" contype="2" conaffinity="5"/>
       <geom name="ring_wall_1" type="box" size="0.001 0.0138564 0.003" pos="-0.0035 0.00606218 0" euler="0 0 2.0943951" mass="0.000666667" material="ring" contype="2" conaffinity="5"/>
@@ -31,8 +31,8 @@
     </body>
     <body name="instrument" pos="0 0 0" gravcomp="1">
       <inertial pos="0 0 0" mass="0.003" diaginertia="1e-7 1e-7 1e-7"/>
-      <joint name="tool_x" type="slide" axis="1 0 0" range="-0.054 0.088" armature="0.02"/>
-      <joint name="tool_y" type="slide" axis="0 1 0" range="-0.05 0.05" armature="0.02"/>
+      <joint name="tool_x" type="slide" axis="1 0 0" range="-0.044 0.068" armature="0.02"/>
+      <joint name="tool_y" type="slide" axis="0 1 0" range="-0.04 0.04" armature="0.02"/>
       <joint name="tool_z" type="slide" axis="0 0 1" range="0 0.08" armature="0.02"/>
       <body name="shaft" gravcomp="1">
         <joint name="roll" type="hinge" axis="0 0 1" range="-2.0944 2.0944" armature="1e-4"/>
@@ -40,7 +40,7 @@
         <body name="wrist" pos="0 0 0.009" gravcomp="1">
           <joint name="wrist_pitch" type="hinge" axis="1 0 0" range="-1.0472 1.0472" armature="1e-4"/>
           <joint name="wrist_yaw" type="hinge" axis="0 1 0" range="-1.0472 1.0472" armature="1e-4"/>
-          <geom name="clevis" type="box" size="0.0045 0.0015 0.002" pos="0 0 -0.002" mass="0.003" material="clevis" contype="4" conaffinity="2"/>
+          <geom name="clevis" type="box" size="0.0065 0.00175 0.002" pos="0 0 -0.002" mass="0.003" material="clevis" contype="4" conaffinity="2"/>
           <site name="tip" pos="0 0 -0.009" size="0.001"/>
           <body name="jaw_left" pos="-0.0021 0 -0.004" gravcomp="1">
             <joint name="jaw_left" type="hinge" axis="0 1 0" range="-0.20944 0.610865" armature="2e-5"/>

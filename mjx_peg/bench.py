@@ -1,0 +1,443 @@
+"""Benchmarks: `mjx-peg bench env` (env-steps/s of the full env step) and `bench train` (in `train.bench`).
+
+    mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]
+
+`bench env` times the batched env step (physics substeps + render + frame-stack push), jitted
+and vmapped, at several batch sizes, and in the same run the same step with our pure-JAX
+renderer replaced by `jax.vmap(mjx.ray)` over the same observation rays: MJX's own ray
+caster, the baseline. At each batch size both steps are compiled (compile time reported on
+its own) and called once, then timed in R rounds of K calls, the rounds alternating between
+the two, with `jax.block_until_ready` after each call. env-steps/s = N * K / seconds of the
+best round (the median round is reported too): on a shared machine the best round is the
+one least disturbed by other work. Then the two renderers alone (`jax.vmap(env.render)` on
+one batch of physics states) are timed the same way, to separate the cost of ray casting
+from the physics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import datetime
+import importlib.metadata
+import json
+import os
+import pathlib
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from mjx_peg.cli import UsageError
+from mjx_peg.config import EnvConfig
+from mjx_peg.env import PegTransferEnv, State, make_env
+from mjx_peg.renderer import geom_poses
+
+OURS = "pure-jax"
+BASELINE = "mjx.ray"
+_VISIBLE_GROUPS = (1, 1, 1, 0, 0, 0)  # geom groups 0, 1, 2: what our renderer draws
+
+# Defaults per backend: the CPU run stays within about two minutes on two cores (a compile
+# of the env step takes 15-40 s there, and each N compiles the step twice).
+_DEFAULT_NUM_ENVS = {"cpu": (1, 16)}
+_DEFAULT_NUM_ENVS_ACCELERATOR = (256, 1024, 4096)
+_DEFAULT_STEPS = {"cpu": 10}
+_DEFAULT_STEPS_ACCELERATOR = 100
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvBenchArgs:
+    """Arguments of `mjx-peg bench env`."""
+
+    num_envs: tuple[int, ...] | None = None
+    """Batch sizes to time; by default (1, 16) on CPU and (256, 1024, 4096) elsewhere."""
+    steps: int | None = None
+    """Timed calls of the batched step per configuration; by default 10 on CPU, 100 elsewhere."""
+    repeats: int = 3
+    """Timed rounds of `steps` calls each, alternating between the renderers; the best counts."""
+    json_path: str | None = None
+    """Also write the results to this JSON file."""
+
+    def __post_init__(self):
+        if self.num_envs is not None and (not self.num_envs or min(self.num_envs) < 1):
+            raise ValueError(f"num_envs: must be positive integers, got {list(self.num_envs)}")
+        if self.steps is not None and self.steps < 1:
+            raise ValueError(f"steps: must be at least 1, got {self.steps}")
+        if self.repeats < 1:
+            raise ValueError(f"repeats: must be at least 1, got {self.repeats}")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises UsageError (exit status 2 in `mjx-peg`) instead of exiting."""
+
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
+    parser = _Parser(prog="mjx-peg bench env", description="Env-steps/s of the batched env step.")
+    parser.add_argument("--num-envs", type=int, nargs="+", help="batch sizes (default: 1 16 on CPU)")
+    parser.add_argument("--steps", type=int, help="timed calls per batch size (default: 10 on CPU)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed rounds per batch size; the best counts")
+    parser.add_argument("--json", dest="json_path", metavar="PATH", help="write the results to PATH")
+    ns = parser.parse_args(argv)
+    try:
+        return EnvBenchArgs(
+            num_envs=None if ns.num_envs is None else tuple(ns.num_envs),
+            steps=ns.steps,
+            repeats=ns.repeats,
+            json_path=ns.json_path,
+        )
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+
+
+# --------------------------------------------------------------------------------------
+# The baseline renderer: MJX's ray caster over our observation rays
+# --------------------------------------------------------------------------------------
+def mjx_ray_cast(env: PegTransferEnv, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+    """`jax.vmap(mjx.ray)` over the observation's rays: (P,) geom id (-1: none), (P,) distance."""
+    renderer = env.renderer
+    origin = jnp.asarray(renderer._origin)  # (3,)
+    directions = jnp.asarray(renderer._directions)  # (P, 3)
+
+    def one_ray(direction):
+        dist, geom_id = mjx.ray(
+            env.mjx_model, data, origin, direction, geomgroup=_VISIBLE_GROUPS, flg_static=True, bodyexclude=-1
+        )
+        return geom_id, dist
+
+    return jax.vmap(one_ray)(directions)
+
+
+def mjx_ray_env(env: PegTransferEnv) -> PegTransferEnv:
+    """A copy of `env` whose frames come from `mjx.ray`, shaded flat with the geoms' gray albedo.
+
+    The shading is our renderer's for a face-on surface (mjx.ray returns no normal); the
+    frame pipeline (supersample average, uint8) is ours, so only the ray casting differs.
+    """
+    cfg = env.config.render
+    renderer = env.renderer
+
+    def render(data):
+        geom_id, _ = mjx_ray_cast(env, data)
+        shade = renderer._shade(geom_id, jnp.ones(geom_id.shape))
+        s, n = cfg.supersample, cfg.image_size
+        image = shade.reshape(n, s, n, s).mean(axis=(1, 3))
+        return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
+
+    baseline = copy.copy(env)
+    baseline.render = render  # `_step` renders through `self.render`
+    return baseline
+
+
+def ray_agreement(env: PegTransferEnv, data: mjx.Data) -> dict:
+    """How often mjx.ray and our renderer hit the same geom on one env's observation rays."""
+    ours = jax.jit(lambda d: env.renderer.observation_layer(*geom_poses(d))[0])(data)
+    theirs = jax.jit(lambda d: mjx_ray_cast(env, d)[0])(data)
+    ours, theirs = np.asarray(ours), np.asarray(theirs)
+    missed = sorted(set(ours[ours >= 0].tolist()) - set(theirs[theirs >= 0].tolist()))
+    return {
+        "geom_id_fraction": float(np.mean(ours == theirs)),
+        "geoms_only_ours_hit": [
+            mujoco.mj_id2name(env.mj_model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"#{g}" for g in missed
+        ],
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Timing
+# --------------------------------------------------------------------------------------
+def initial_states(env: PegTransferEnv, rng: jax.Array, num_envs: int, shapes: State | None = None) -> State:
+    """A batch of finished episodes: the first step resets each env from its own key.
+
+    This relies on the env's next-step auto-reset and saves compiling `batch_reset` (which
+    costs as much as the step on CPU); the stepped and reset branches are both computed on
+    every step, so the timing does not depend on it. `shapes` is `jax.eval_shape(env.reset,
+    key)`, traced here when not given.
+    """
+    if shapes is None:
+        shapes = jax.eval_shape(env.reset, jax.random.key(0))
+
+    def zeros(leaf):
+        if jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+            return None
+        return jnp.zeros((num_envs, *leaf.shape), leaf.dtype)
+
+    data = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)), env._base_data)
+    return jax.tree.map(zeros, shapes).replace(
+        data=data, truncated=jnp.ones(num_envs, bool), rng=jax.random.split(rng, num_envs)
+    )
+
+
+@dataclasses.dataclass
+class _Run:
+    """One renderer at one batch size, compiled: its step, its states and its timings so far."""
+
+    step: Callable[[State, jax.Array], State]
+    states: State
+    actions: list[jax.Array]
+    """(num_envs,) int32 per timed call, made before timing."""
+    compile_s: float
+    round_s: list[float] = dataclasses.field(default_factory=list)
+    call_s: list[float] = dataclasses.field(default_factory=list)
+
+
+def compile_env_step(
+    env: PegTransferEnv, num_envs: int, steps: int, seed: int = 0, shapes: State | None = None
+) -> _Run:
+    """Compiles the batched step (timed on its own) and calls it once: every env resets."""
+    key_states, key_actions = jax.random.split(jax.random.key(seed))
+    states = initial_states(env, key_states, num_envs, shapes)
+    actions = jax.random.randint(key_actions, (steps, num_envs), 0, env.num_actions, jnp.int32)
+    actions = [actions[k] for k in range(steps)]
+    donate = () if jax.default_backend() == "cpu" else (0,)  # CPU ignores donation, with a warning
+    start = time.perf_counter()
+    step = jax.jit(jax.vmap(env._step), donate_argnums=donate).lower(states, actions[0]).compile()
+    compile_s = time.perf_counter() - start
+    states = jax.block_until_ready(step(states, actions[0]))
+    return _Run(step, states, actions, compile_s)
+
+
+def time_round(run: _Run) -> None:
+    """Times one round: a call of the step per action, blocking after each."""
+    total = 0.0
+    for action in run.actions:
+        start = time.perf_counter()
+        run.states = jax.block_until_ready(run.step(run.states, action))
+        elapsed = time.perf_counter() - start
+        run.call_s.append(elapsed)
+        total += elapsed
+    run.round_s.append(total)
+
+
+@dataclasses.dataclass
+class _RenderRun:
+    """One renderer alone (the batched frame of fixed data), compiled, and its timings so far."""
+
+    render: Callable[[mjx.Data], jax.Array]
+    data: mjx.Data
+    compile_s: float
+    round_s: list[float] = dataclasses.field(default_factory=list)
+    call_s: list[float] = dataclasses.field(default_factory=list)
+
+
+def compile_render(env: PegTransferEnv, data: mjx.Data) -> _RenderRun:
+    """Compiles `jax.vmap(env.render)` for a batch of data and calls it once."""
+    start = time.perf_counter()
+    render = jax.jit(jax.vmap(env.render)).lower(data).compile()
+    compile_s = time.perf_counter() - start
+    jax.block_until_ready(render(data))
+    return _RenderRun(render, data, compile_s)
+
+
+def time_render_round(run: _RenderRun, calls: int) -> None:
+    """Times one round of `calls` renders, blocking after each."""
+    total = 0.0
+    for _ in range(calls):
+        start = time.perf_counter()
+        jax.block_until_ready(run.render(run.data))
+        elapsed = time.perf_counter() - start
+        run.call_s.append(elapsed)
+        total += elapsed
+    run.round_s.append(total)
+
+
+def _render_figures(run: _RenderRun, num_envs: int, calls: int) -> dict:
+    best = min(run.round_s)
+    return {
+        "compile_s": run.compile_s,
+        "seconds": best,
+        "frames_per_s": num_envs * calls / best,
+        "median_ms_per_call": 1e3 * statistics.median(run.call_s),
+        "round_seconds": run.round_s,
+    }
+
+
+def _figures(run: _Run, num_envs: int) -> dict:
+    steps = len(run.actions)
+    best, median = min(run.round_s), statistics.median(run.round_s)
+    return {
+        "num_envs": num_envs,
+        "steps": steps,
+        "repeats": len(run.round_s),
+        "compile_s": run.compile_s,
+        "seconds": best,
+        "steps_per_s": num_envs * steps / best,
+        "steps_per_s_median": num_envs * steps / median,
+        "median_ms_per_step": 1e3 * statistics.median(run.call_s),
+        "round_seconds": run.round_s,
+    }
+
+
+def _version(package: str) -> str | None:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def _host_cpu() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print) -> dict:
+    """Times our env step and the mjx.ray baseline at each batch size; returns the report."""
+    backend = jax.default_backend()
+    num_envs = args.num_envs or _DEFAULT_NUM_ENVS.get(backend, _DEFAULT_NUM_ENVS_ACCELERATOR)
+    steps = args.steps or _DEFAULT_STEPS.get(backend, _DEFAULT_STEPS_ACCELERATOR)
+    env = make_env(config)
+    variants = {OURS: env, BASELINE: mjx_ray_env(env)}
+    shapes = jax.eval_shape(env.reset, jax.random.key(0))  # one State, traced once
+    rc = config.render
+    report = {
+        "benchmark": "env",
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "backend": backend,
+        "device_kind": jax.devices()[0].device_kind,
+        "device_count": jax.device_count(),
+        "host_cpu": _host_cpu(),
+        "host_cores": os.cpu_count(),
+        "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__, "mujoco-mjx": _version("mujoco-mjx")},
+        "env": {
+            "layout": config.layout,
+            "substeps": config.substeps,
+            "contacts": config.contacts,
+            "image_size": rc.image_size,
+            "supersample": rc.supersample,
+            "rays_per_env": int(env.renderer._directions.shape[0]),
+            "frame_stack": rc.frame_stack,
+        },
+        "steps": steps,
+        "results": [],
+        "agreement": None,
+    }
+    log(f"bench env: backend {backend}, device {report['device_kind']} ({report['host_cpu']}), steps {steps}")
+    for n in num_envs:
+        runs: dict[str, _Run] = {}
+        for name, variant in variants.items():
+            log(f"  {name:<9} N={n:<6} compiling ...", end="", flush=True)
+            try:
+                runs[name] = compile_env_step(variant, n, steps, shapes=shapes)
+            except Exception as error:  # e.g. out of device memory: record it, go on
+                message = f"{type(error).__name__}: {error}"[:500]
+                report["results"].append({"renderer": name, "num_envs": n, "steps": steps, "error": message})
+                log(f" failed: {message[:200]}")
+            else:
+                log(f" {runs[name].compile_s:.1f} s")
+        # Rounds alternate between the renderers, so a burst of other load hits both alike.
+        for _ in range(args.repeats):
+            for run in runs.values():
+                time_round(run)
+        # The renderers alone, on the same batch of data (the physics state ours reached).
+        renders: dict[str, _RenderRun] = {}
+        if OURS in runs:
+            try:
+                for name in runs:
+                    renders[name] = compile_render(variants[name], runs[OURS].states.data)
+                for _ in range(args.repeats):
+                    for run in renders.values():
+                        time_render_round(run, steps)
+            except Exception as error:  # the step's figures stand without these
+                renders = {}
+                log(f"  N={n}: timing the renderers alone failed: {type(error).__name__}: {str(error)[:200]}")
+        for name, run in runs.items():
+            figures = _figures(run, n)
+            if name in renders:
+                figures["render_only"] = _render_figures(renders[name], n, steps)
+            report["results"].append({"renderer": name, **figures})
+            render_ms = figures.get("render_only", {}).get("median_ms_per_call", float("nan"))
+            log(
+                f"  {name:<9} N={n:<6} {figures['steps_per_s']:,.0f} env-steps/s (best of {args.repeats} rounds);"
+                f" render alone {render_ms:.2f} ms per batch"
+            )
+        if report["agreement"] is None and OURS in runs:
+            report["agreement"] = ray_agreement(env, jax.tree.map(lambda x: x[0], runs[OURS].states.data))
+        del runs, renders
+    return report
+
+
+def format_table(report: dict) -> str:
+    """The report's results as a plain-text table."""
+    rows = [("renderer", "N", "compile s", "ms/step", "env-steps/s", "median round", f"vs {BASELINE}", "render ms")]
+    by_key = {(r["renderer"], r["num_envs"]): r for r in report["results"]}
+    for r in report["results"]:
+        if "error" in r:
+            rows.append((r["renderer"], str(r["num_envs"]), "-", "-", "failed", "-", "", "-"))
+            continue
+        base = by_key.get((BASELINE, r["num_envs"]), {})
+        ratio = f"{r['steps_per_s'] / base['steps_per_s']:.2f}x" if "steps_per_s" in base else ""
+        rows.append(
+            (
+                r["renderer"],
+                str(r["num_envs"]),
+                f"{r['compile_s']:.1f}",
+                f"{r['median_ms_per_step']:.2f}",
+                f"{r['steps_per_s']:,.0f}",
+                f"{r['steps_per_s_median']:,.0f}",
+                ratio if r["renderer"] != BASELINE else "",
+                f"{r['render_only']['median_ms_per_call']:.2f}" if "render_only" in r else "-",
+            )
+        )
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    lines = [
+        "  ".join(cell.rjust(w) if i else cell.ljust(w) for i, (cell, w) in enumerate(zip(row, widths, strict=True)))
+        for row in rows
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append("ms/step, render ms: median wall time of one batched call (the step; the renderer alone)")
+    agreement = report.get("agreement")
+    if agreement:
+        missed = ", ".join(agreement["geoms_only_ours_hit"]) or "none"
+        lines.append(
+            f"rays where {BASELINE} hits the same geom as ours: {100 * agreement['geom_id_fraction']:.1f}%"
+            f" (geoms only ours hit: {missed})"
+        )
+    return "\n".join(lines)
+
+
+def env_main(argv: list[str]) -> int:
+    """`mjx-peg bench env [--num-envs N ...] [--steps K] [--repeats R] [--json PATH]`."""
+    args = _parse_env_args(argv)
+    json_path = pathlib.Path(args.json_path) if args.json_path else None
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)  # fail before the long part
+    report = run_env_bench(args)
+    print(format_table(report))
+    if json_path is not None:
+        json_path.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {json_path}")
+    return 1 if any("error" in r for r in report["results"]) else 0
+
+
+_USAGE = "usage: mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]"
+
+
+def main(argv: list[str]) -> int:
+    """`mjx-peg bench BENCHMARK ...`: dispatches to a benchmark."""
+    if not argv:
+        raise UsageError(_USAGE)
+    if argv[0] in ("-h", "--help"):
+        print(_USAGE)
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name == "env":
+        return env_main(rest)
+    if name == "train":
+        from train.bench import main as train_bench_main
+
+        return train_bench_main(rest)
+    raise UsageError(f"unknown benchmark {name!r}; choose env or train")

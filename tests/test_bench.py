@@ -1,0 +1,46 @@
+"""`mjx-peg bench env`: a tiny run writes both renderers' figures; bad input exits 2."""
+
+import json
+
+import pytest
+
+from mjx_peg import bench, cli
+
+
+def test_bench_env_writes_both_renderers(tmp_path, capsys):
+    path = tmp_path / "out" / "bench.json"
+    status = bench.main(["env", "--num-envs", "2", "--steps", "2", "--json", str(path)])
+    assert status == 0
+    report = json.loads(path.read_text())
+    assert report["backend"] and report["device_kind"]
+    results = {r["renderer"]: r for r in report["results"]}
+    assert set(results) == {bench.OURS, bench.BASELINE}
+    for r in results.values():
+        assert r["num_envs"] == 2 and r["steps"] == 2
+        assert r["steps_per_s"] > 0 and r["seconds"] > 0 and r["compile_s"] > 0
+        assert r["render_only"]["frames_per_s"] > 0
+    assert 0.5 < report["agreement"]["geom_id_fraction"] <= 1.0
+    table = capsys.readouterr().out
+    assert bench.OURS in table and bench.BASELINE in table
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["bench", "env", "--steps", "0"],
+        ["bench", "env", "--num-envs", "0"],
+        ["bench", "env", "--num-envs", "two"],
+        ["bench", "env", "--bogus"],
+        ["bench", "train", "--preset", "nope"],
+        ["bench", "nope"],
+        ["bench"],
+    ],
+)
+def test_bad_arguments_exit_2(argv, capsys):
+    assert cli.main(argv) == 2
+    assert "mjx-peg bench" in capsys.readouterr().err
+
+
+def test_bad_argument_raises_usage_error():
+    with pytest.raises(cli.UsageError):
+        bench.main(["env", "--steps", "-1"])
