@@ -139,8 +139,22 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command: a 2-core CPU in well under 15 minutes.
-    "cpu": TrainConfig(),
+    # The README's main command: a 2-core CPU in under 15 minutes.
+    "cpu": TrainConfig(
+        num_envs=16,
+        rollout_steps=16,
+        total_env_steps=100_000,
+        replay_ratio=1 / 8,
+        buffer_size=50_000,
+        learning_starts=2_000,
+        batch_size=64,
+        network=NetworkConfig(conv_features=(16, 32, 32), hidden=256),
+        target_period=250,
+        epsilon_decay_steps=40_000,
+        eval_every=100,
+        eval_envs=48,
+        checkpoint_every=100,
+    ),
     # One GPU at scale.
     "gpu": TrainConfig(
         num_envs=2048,
