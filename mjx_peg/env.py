@@ -40,6 +40,8 @@ class State:
     """d: horizontal distance from the tool tip to the grasp point, mm."""
     angle_error_deg: jax.Array
     """Angle between the jaws' opening axis and the grasped wall's normal, degrees in [0, 90]."""
+    grasp_side: jax.Array
+    """Index of the ring wall whose midpoint is closest to the tip (the one d and the angle use)."""
     reward: jax.Array
     """Reward of the step that led here (Eq. 1); 0 on an episode's first state."""
     terminated: jax.Array
@@ -140,11 +142,16 @@ class PegTransferEnv:
     # ----------------------------------------------------------------------------------
     def measure(self, data) -> tuple[jax.Array, jax.Array]:
         """d (mm) and the angle error (degrees) of an mjx.Data or a mujoco.MjData."""
+        d, angle, _ = self.measure_grasp(data)
+        return d, angle
+
+    def measure_grasp(self, data) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """d (mm), the angle error (degrees) and the index of the wall they refer to."""
         site_xpos = jnp.asarray(data.site_xpos)[self._tip_site]
         site_xmat = jnp.asarray(data.site_xmat).reshape(-1, 3, 3)[self._tip_site]
         ring_xpos = jnp.asarray(data.xpos)[self._ring_body]
         ring_xmat = jnp.asarray(data.xmat).reshape(-1, 3, 3)[self._ring_body]
-        d, angle, _ = grasp_errors(
+        return grasp_errors(
             site_xpos[:2] / _MM,
             site_xmat[:2, 0],
             ring_xpos[:2] / _MM,
@@ -152,7 +159,6 @@ class PegTransferEnv:
             jnp.asarray(self._side_midpoints_mm),
             jnp.asarray(self._side_normals),
         )
-        return d, angle
 
     def render(self, data) -> jax.Array:
         """The observation frame of an mjx.Data or mujoco.MjData, (size, size) uint8."""
@@ -203,7 +209,7 @@ class PegTransferEnv:
         """Starts an episode: random target position and yaw, random tip in region A."""
         rng, start = jax.random.split(rng)
         data, setpoint, position = self._fresh(start)
-        d, angle = self.measure(data)
+        d, angle, side = self.measure_grasp(data)
         frame = self.render(data)
         false = jnp.zeros((), bool)
         return State(
@@ -212,6 +218,7 @@ class PegTransferEnv:
             setpoint=setpoint,
             distance_mm=d,
             angle_error_deg=angle,
+            grasp_side=side.astype(jnp.int32),
             reward=jnp.zeros(()),
             terminated=false,
             truncated=false,
@@ -244,7 +251,7 @@ class PegTransferEnv:
 
         data = jax.tree.map(pick, fresh_data, stepped_data)
         setpoint = pick(fresh_setpoint, stepped_setpoint)
-        d, angle = self.measure(data)
+        d, angle, side = self.measure_grasp(data)
         reward = paper_reward(state.distance_mm, d, state.angle_error_deg, angle, cfg.d_threshold_mm)
         step_count = jnp.where(reset, 0, state.step_count + 1)
         success = (d <= cfg.success_distance_mm) & (angle <= cfg.success_angle_deg)
@@ -259,6 +266,7 @@ class PegTransferEnv:
             setpoint=setpoint,
             distance_mm=d,
             angle_error_deg=angle,
+            grasp_side=side.astype(jnp.int32),
             reward=jnp.where(reset, 0.0, reward),
             terminated=terminated,
             truncated=truncated,
