@@ -68,6 +68,10 @@ class TrainConfig:
     """Discount factor (the paper's 0.95)."""
     reward_scale: float = 0.01
     """Rewards (mm^2 or deg^2, Eq. 1) are multiplied by this before learning."""
+    mask_wall_switches: bool = True
+    """Learn a reward of 0 where Eq. 1's angle term compares errors about two different walls
+    (the closest wall changed within d_threshold): such rewards measure no progress, and a
+    policy that hops across the boundary between walls can farm them."""
     reward_clip: float | None = 100.0
     """Raw rewards are clipped to [-reward_clip, reward_clip] before scaling (None: no clip).
     Eq. 1 jumps where the closest side changes (the angle error can jump by up to 90 degrees:

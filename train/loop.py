@@ -164,6 +164,8 @@ class Trainer:
             reward=next_state.reward,
             terminated=next_state.terminated,
             is_reset=state.done,
+            wall_switch=(next_state.grasp_side != state.grasp_side)
+            & (next_state.distance_mm <= self.config.env.d_threshold_mm),
         )
         replay = self.replay.add(replay, item)
         episode_return = jnp.where(state.done, 0.0, episode_return) + next_state.reward
@@ -184,6 +186,8 @@ class Trainer:
         q_next_target = self.network.apply(target_params, batch.next_obs)
         discount = cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32))
         reward = batch.reward
+        if cfg.mask_wall_switches:
+            reward = jnp.where(batch.wall_switch, 0.0, reward)
         if cfg.reward_clip is not None:
             reward = jnp.clip(reward, -cfg.reward_clip, cfg.reward_clip)
         loss, _ = ddqn_loss(

@@ -30,6 +30,7 @@ class Item:
     reward: jax.Array  # float32, reward of the step from s
     terminated: jax.Array  # bool, the step from s ended the episode at the goal
     is_reset: jax.Array  # bool, s was a finished episode's state: the action only reset it
+    wall_switch: jax.Array  # bool, the step changed the wall the angle term refers to
 
 
 @struct.dataclass
@@ -47,6 +48,7 @@ class Batch:
     action: jax.Array  # (B,)
     reward: jax.Array  # (B,)
     terminated: jax.Array  # (B,)
+    wall_switch: jax.Array  # (B,)
     next_obs: jax.Array  # (B, H, W, stack) uint8
     valid: jax.Array  # (B,) bool: a real transition (not a reset step)
 
@@ -71,7 +73,7 @@ class FrameReplay:
     def bytes_per_transition(self) -> int:
         """Device bytes stored per transition."""
         h, w = self.frame_shape
-        return h * w + 4 + 4 + 4 + 1 + 1
+        return h * w + 4 + 4 + 4 + 1 + 1 + 1
 
     def init(self) -> ReplayState:
         shape = (self.steps_per_env, self.num_envs)
@@ -82,6 +84,7 @@ class FrameReplay:
             reward=jnp.zeros(shape, jnp.float32),
             terminated=jnp.zeros(shape, bool),
             is_reset=jnp.ones(shape, bool),
+            wall_switch=jnp.zeros(shape, bool),
         )
         return ReplayState(items=items, write_index=jnp.zeros((), jnp.int32), count=jnp.zeros((), jnp.int32))
 
@@ -121,6 +124,7 @@ class FrameReplay:
             action=window.action[:, last],
             reward=window.reward[:, last],
             terminated=window.terminated[:, last],
+            wall_switch=window.wall_switch[:, last],
             next_obs=stack_at(k),
             valid=~window.is_reset[:, last] & (state.count >= self.window),
         )
