@@ -136,6 +136,13 @@ def run_training(
                     run_dir / "policy", state.params, config, {k: record[k] for k in record if k != "per_position"}
                 )
                 bar.update(task, greedy=f"{summary['success_rate']:.1%}")
+                bar.console.print(
+                    f"epoch {epoch}/{last_epoch}: {int(state.env_steps)} env steps, {rate:,.0f} env-steps/s, "
+                    f"loss {loss:.4f}, greedy success {summary['success_rate']:.1%}, "
+                    f"length {summary['mean_length']:.1f}, d {summary['final_distance_mm']:.1f} mm, "
+                    f"angle {summary['final_angle_deg']:.1f} deg, {time.perf_counter() - started:.0f} s",
+                    highlight=False,
+                )
                 if summary["success_rate"] >= config.stop_at_success:
                     epoch = last_epoch = epoch  # stop here
             if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
