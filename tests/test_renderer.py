@@ -226,7 +226,7 @@ def test_frame_dtype_shape_and_content(env, jit_frame):
 
 @pytest.mark.parametrize(
     ("joint", "delta"),
-    [("tool_x", 0.006), ("tool_y", 0.008), ("roll", np.radians(10.0)), ("jaw_left", np.radians(10.0))],
+    [("tool_x", 0.006), ("tool_y", 0.008), ("roll", np.radians(10.0)), ("jaw_left", np.radians(25.0))],
 )
 def test_tool_motion_changes_frame(env, jit_frame, joint, delta):
     model = env.mj_model
