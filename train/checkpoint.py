@@ -177,15 +177,27 @@ def export_policy(path: pathlib.Path, params, config: TrainConfig, metadata: dic
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _moved_aside(path: pathlib.Path) -> pathlib.Path:
+    """`path`, or the old policy that an interrupted `export_policy` moved aside from it.
+
+    The swap renames the old folder to `.NAME.old-PID` and then the new one to `path`; a kill
+    between the two renames leaves no `path`, and the old folder, complete, beside it.
+    """
+    if path.exists():
+        return path
+    moved = [p for p in path.parent.glob(f".{path.name}.old-*") if (p / POLICY_FILE).is_file()]
+    return max(moved, key=lambda p: p.stat().st_mtime) if moved else path
+
+
 def load_policy(path: str | os.PathLike) -> Policy:
     """Loads a policy folder (or a run folder, using its `policy/`).
 
     Raises:
         CheckpointError: naming the path, if it is missing, incomplete or corrupt.
     """
-    path = pathlib.Path(path).absolute()
-    if (path / "policy" / POLICY_FILE).is_file() and not (path / POLICY_FILE).is_file():
-        path = path / "policy"
+    path = _moved_aside(pathlib.Path(path).absolute())
+    if not (path / POLICY_FILE).is_file() and (_moved_aside(path / "policy") / POLICY_FILE).is_file():
+        path = _moved_aside(path / "policy")
     sidecar_path = path / POLICY_FILE
     if not path.exists():
         raise CheckpointError(f"checkpoint {path}: no such file or directory")

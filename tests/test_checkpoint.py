@@ -1,0 +1,172 @@
+"""Checkpoints: the policy folder round trip, and kills during saves."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from train.checkpoint import (
+    POLICY_FILE,
+    CheckpointError,
+    RunCheckpoints,
+    export_policy,
+    load_policy,
+    train_config_from_dict,
+)
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def tree_equal(a, b) -> bool:
+    leaves_a, leaves_b = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(leaves_a) == len(leaves_b) and all(np.array_equal(x, y) for x, y in zip(leaves_a, leaves_b, strict=True))
+
+
+@pytest.fixture(scope="module")
+def params(tiny_config, tiny_trainer):
+    render = tiny_config.env.render
+    obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
+    return jax.device_get(tiny_trainer.network.init(jax.random.PRNGKey(1), obs))
+
+
+def test_policy_round_trip(tiny_config, tiny_trainer, params, tmp_path):
+    path = tmp_path / "policy"
+    export_policy(path, params, tiny_config, {"epoch": 3, "note": "round trip"})
+    policy = load_policy(path)
+    assert tree_equal(policy.params, params)
+    assert jax.tree.structure(policy.params) == jax.tree.structure(params)
+    assert policy.network_config == tiny_config.network
+    assert policy.env_config == tiny_config.env
+    assert policy.metadata == {"epoch": 3, "note": "round trip"}
+    sidecar = json.loads((path / POLICY_FILE).read_text())
+    np.testing.assert_array_equal(sidecar["action_table"], tiny_trainer.env.actions)
+
+    render = tiny_config.env.render
+    obs = jax.random.randint(
+        jax.random.PRNGKey(0), (5, render.image_size, render.image_size, render.frame_stack), 0, 256
+    )
+    obs = obs.astype(jnp.uint8)
+    assert policy.q_values(obs).shape == (5, tiny_trainer.env.num_actions)
+    actions = policy.act(obs)
+    assert actions.shape == (5,)
+    np.testing.assert_array_equal(actions, jnp.argmax(tiny_trainer.network.apply(params, obs), axis=-1))
+    assert policy.act(obs[0]).shape == ()
+
+
+def test_export_replaces_the_old_policy(tiny_config, params, tmp_path):
+    path = tmp_path / "policy"
+    export_policy(path, params, tiny_config, {"epoch": 1})
+    doubled = jax.tree.map(lambda p: 2 * p, params)
+    export_policy(path, doubled, tiny_config, {"epoch": 2})
+    policy = load_policy(path)
+    assert policy.metadata == {"epoch": 2} and tree_equal(policy.params, doubled)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy"]  # no temporary folders left
+
+
+def test_train_config_round_trips_through_json(tiny_config):
+    data = json.loads(json.dumps(dataclasses.asdict(tiny_config)))
+    assert train_config_from_dict(data) == tiny_config
+    with pytest.raises(ValueError, match="unknown field"):
+        train_config_from_dict({**data, "bogus": 1})
+
+
+# ------------------------------------------------------------------------------------
+# Kills during saves
+# ------------------------------------------------------------------------------------
+def test_leftover_temporary_folder_does_not_break_the_old_policy(tiny_config, params, tmp_path):
+    """A kill while export_policy writes its temporary folder leaves the old policy in place."""
+    run_dir = tmp_path / "run"
+    path = run_dir / "policy"
+    export_policy(path, params, tiny_config, {"epoch": 1})
+    leftover = run_dir / ".policy.tmp-999999"  # another (killed) process's half-written export
+    (leftover / "params").mkdir(parents=True)
+    (leftover / "params" / "garbage").write_bytes(b"\x00" * 100)
+    for where in (path, run_dir):
+        policy = load_policy(where)
+        assert policy.metadata == {"epoch": 1} and tree_equal(policy.params, params)
+    # A later export by this process succeeds and is the one loaded.
+    export_policy(path, jax.tree.map(lambda p: -p, params), tiny_config, {"epoch": 2})
+    assert load_policy(run_dir).metadata == {"epoch": 2}
+
+
+def test_kill_between_the_swaps_renames_leaves_the_old_policy(tiny_config, params, tmp_path):
+    """export_policy moves the old folder aside, then the new one in: killed in between, the
+    policy folder is missing for a moment, and the moved-aside old policy is loaded."""
+    run_dir = tmp_path / "run"
+    path = run_dir / "policy"
+    export_policy(path, params, tiny_config, {"epoch": 1})
+    export_policy(run_dir / ".policy.tmp-999999", jax.tree.map(lambda p: -p, params), tiny_config, {"epoch": 2})
+    os.replace(path, run_dir / ".policy.old-999999")  # the kill comes here
+    for where in (path, run_dir):
+        policy = load_policy(where)
+        assert policy.metadata == {"epoch": 1} and tree_equal(policy.params, params)
+    with pytest.raises(CheckpointError, match="no such file"):
+        load_policy(tmp_path / "elsewhere")
+
+
+SAVER = textwrap.dedent(
+    """
+    import pathlib, sys, time
+    import jax.numpy as jnp
+    from train.checkpoint import RunCheckpoints
+
+    checkpoints = RunCheckpoints(pathlib.Path(sys.argv[1]), keep=2)
+    for epoch in range(1, 1000):
+        state = {"big": jnp.full((8_000_000,), epoch, jnp.float32), "epoch": jnp.int32(epoch),
+                 "empty": jnp.zeros((0, 3))}
+        print("saving", epoch, time.perf_counter(), flush=True)
+        checkpoints.save(epoch, state)
+        print("saved", epoch, time.perf_counter(), flush=True)
+    """
+)
+
+
+def test_kill_during_a_save_leaves_the_previous_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    child = subprocess.Popen(
+        [sys.executable, "-c", SAVER, str(run_dir)], cwd=REPO, env=env, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        started, durations = {}, []
+        for line in child.stdout:
+            what, epoch, at = line.split()
+            if what == "saving":
+                started[int(epoch)] = float(at)
+                if int(epoch) == 4:
+                    # Kill halfway through this save (the two before it show how long one takes).
+                    time.sleep(0.5 * min(durations))
+                    child.send_signal(signal.SIGKILL)
+                    break
+            else:
+                durations.append(float(at) - started[int(epoch)])
+        child.wait(timeout=60)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == -signal.SIGKILL
+    entries = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
+    assert "4" not in entries and "3" in entries, entries  # killed before save 4 was finalized
+    assert any(name.startswith("4") for name in entries), f"the kill missed save 4: {entries}"
+
+    checkpoints = RunCheckpoints(run_dir, keep=2)
+    assert checkpoints.latest_epoch() == 3
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    abstract = {
+        "big": jax.ShapeDtypeStruct((8_000_000,), jnp.float32, sharding=device),
+        "epoch": jax.ShapeDtypeStruct((), jnp.int32, sharding=device),
+        "empty": jax.ShapeDtypeStruct((0, 3), jnp.float32, sharding=device),
+    }
+    restored = checkpoints.restore(3, abstract)
+    checkpoints.close()
+    assert int(restored["epoch"]) == 3 and restored["empty"].shape == (0, 3)
+    np.testing.assert_array_equal(np.asarray(restored["big"][::100_000]), 3.0)

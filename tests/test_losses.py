@@ -1,0 +1,189 @@
+"""The Double DQN target and loss against hand-computed values, with rigged Q tables."""
+
+import dataclasses
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from train.config import PRESETS
+from train.loop import Trainer
+from train.losses import ddqn_loss, double_q_target, double_q_td_error
+from train.replay import Batch
+
+# The online net prefers action 1 at s', the target net action 0: Double Q takes the target's
+# value of the online net's choice (3.0), not the target's own maximum (10.0).
+Q_NEXT_ONLINE = jnp.array([1.0, 5.0, 2.0])
+Q_NEXT_TARGET = jnp.array([10.0, 3.0, 7.0])
+
+
+def huber(x, delta):
+    x = abs(x)
+    return 0.5 * x * x if x <= delta else delta * (x - 0.5 * delta)
+
+
+# ------------------------------------------------------------------------------------
+# One transition
+# ------------------------------------------------------------------------------------
+def test_target_takes_the_online_argmax_and_the_target_value():
+    y = double_q_target(jnp.float32(0.5), jnp.float32(0.95), Q_NEXT_ONLINE, Q_NEXT_TARGET)
+    np.testing.assert_allclose(y, 0.5 + 0.95 * 3.0, rtol=1e-6)
+
+
+def test_target_after_a_termination_is_the_reward():
+    y = double_q_target(jnp.float32(0.5), jnp.float32(0.0), Q_NEXT_ONLINE, Q_NEXT_TARGET)
+    np.testing.assert_allclose(y, 0.5, rtol=1e-6)
+
+
+def test_target_ties_take_the_first_online_maximum():
+    y = double_q_target(jnp.float32(0.0), jnp.float32(1.0), jnp.array([2.0, 2.0, 1.0]), jnp.array([4.0, 8.0, 9.0]))
+    np.testing.assert_allclose(y, 4.0)
+
+
+def test_td_error_and_its_gradient_flow_only_through_q():
+    q = jnp.array([0.1, 0.2, 0.3])
+    args = (jnp.int32(2), jnp.float32(-1.0), jnp.float32(0.9))
+    td = double_q_td_error(q, *args, Q_NEXT_ONLINE, Q_NEXT_TARGET)
+    np.testing.assert_allclose(td, -1.0 + 0.9 * 3.0 - 0.3, rtol=1e-6)
+    grads = jax.grad(double_q_td_error, argnums=(0, 4, 5))(q, *args, Q_NEXT_ONLINE, Q_NEXT_TARGET)
+    np.testing.assert_array_equal(grads[0], [0.0, 0.0, -1.0])
+    np.testing.assert_array_equal(grads[1], np.zeros(3))
+    np.testing.assert_array_equal(grads[2], np.zeros(3))
+
+
+def test_ranks_are_checked():
+    with pytest.raises(AssertionError):
+        double_q_target(jnp.zeros(2), jnp.float32(0.9), Q_NEXT_ONLINE, Q_NEXT_TARGET)
+    with pytest.raises(AssertionError):
+        double_q_td_error(jnp.zeros((1, 3)), jnp.int32(0), 0.0, 0.9, Q_NEXT_ONLINE, Q_NEXT_TARGET)
+
+
+# ------------------------------------------------------------------------------------
+# The batch loss
+# ------------------------------------------------------------------------------------
+def _batch_inputs():
+    q = jnp.array([[0.0, 1.0, 2.0], [0.5, 0.5, 0.5], [3.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    actions = jnp.array([2, 0, 0, 1])
+    rewards = jnp.array([1.0, 0.0, -2.0, 100.0])
+    discounts = jnp.array([0.9, 0.0, 0.9, 0.9])
+    q_next_online = jnp.array([[0.0, 1.0, 0.0], [9.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    q_next_target = jnp.array([[5.0, 2.0, 9.0], [4.0, 4.0, 4.0], [1.0, 1.0, 0.5], [0.0, 7.0, 7.0]])
+    # Hand-computed: y = r + discount * q_next_target[argmax q_next_online], td = y - q[a].
+    expected_td = np.array([1.0 + 0.9 * 2.0 - 2.0, 0.0 - 0.5, -2.0 + 0.9 * 0.5 - 3.0, 100.0 + 0.9 * 0.0 - 0.0])
+    return (q, actions, rewards, discounts, q_next_online, q_next_target), expected_td
+
+
+@pytest.mark.parametrize("delta", [1.0, 2.5])
+def test_loss_is_the_mean_huber_over_unmasked_transitions(delta):
+    inputs, expected_td = _batch_inputs()
+    weights = jnp.array([1.0, 1.0, 0.0, 1.0])
+    loss, td = ddqn_loss(*inputs, weights, huber_delta=delta)
+    np.testing.assert_allclose(td, expected_td, rtol=1e-6, atol=1e-6)
+    expected = (huber(expected_td[0], delta) + huber(expected_td[1], delta) + huber(expected_td[3], delta)) / 3
+    np.testing.assert_allclose(loss, expected, rtol=1e-6)
+
+
+def test_huber_is_quadratic_inside_delta_and_linear_beyond():
+    inputs, expected_td = _batch_inputs()
+    np.testing.assert_allclose(np.abs(expected_td), [0.8, 0.5, 4.55, 100.0], rtol=1e-6)
+    one_hot = jnp.eye(4)
+    losses = [float(ddqn_loss(*inputs, one_hot[i], huber_delta=1.0)[0]) for i in range(4)]
+    # |td| = 0.8 and 0.5: quadratic; 4.55 and 100: linear (delta * (|td| - delta / 2)).
+    np.testing.assert_allclose(losses[0], 0.5 * 0.8**2, rtol=1e-5)
+    np.testing.assert_allclose(losses[1], 0.5 * 0.5**2, rtol=1e-5)
+    np.testing.assert_allclose(losses[2], 4.55 - 0.5, rtol=1e-5)
+    np.testing.assert_allclose(losses[3], 100.0 - 0.5, rtol=1e-5)
+    # Beyond delta the gradient with respect to Q(s, a) is bounded by delta.
+    grad = jax.grad(lambda q: ddqn_loss(q, *inputs[1:], one_hot[3], huber_delta=1.0)[0])(inputs[0])
+    np.testing.assert_allclose(grad[3], [0.0, -1.0, 0.0], rtol=1e-6)
+
+
+def test_masked_transitions_change_neither_the_loss_nor_the_gradient():
+    inputs, _ = _batch_inputs()
+    weights = jnp.array([1.0, 1.0, 0.0, 0.0])
+
+    def loss_of(q, rewards):
+        return ddqn_loss(q, inputs[1], rewards, *inputs[3:], weights, huber_delta=1.0)[0]
+
+    poisoned = inputs[2].at[2:].set(1e6)
+    np.testing.assert_allclose(loss_of(inputs[0], poisoned), loss_of(inputs[0], inputs[2]), rtol=1e-6)
+    grad = jax.grad(loss_of)(inputs[0], poisoned)
+    np.testing.assert_array_equal(grad[2:], np.zeros((2, 3)))
+    assert np.abs(np.asarray(grad[:2])).sum() > 0
+
+
+def test_all_masked_batch_has_zero_loss():
+    inputs, _ = _batch_inputs()
+    loss, _ = ddqn_loss(*inputs, jnp.zeros(4), huber_delta=1.0)
+    assert float(loss) == 0.0
+
+
+# ------------------------------------------------------------------------------------
+# Trainer._loss with a rigged network: a Q table indexed by the observation's first pixel
+# ------------------------------------------------------------------------------------
+class TableNetwork:
+    """Q(s) = params["q"][s[..., 0, 0, 0]]: a fixed table per observation id."""
+
+    @staticmethod
+    def apply(params, obs):
+        return params["q"][obs[..., 0, 0, 0].astype(jnp.int32)]
+
+
+def _frames(ids):
+    return jnp.broadcast_to(jnp.asarray(ids, jnp.uint8)[:, None, None, None], (len(ids), 2, 2, 4))
+
+
+def test_trainer_loss_with_a_rigged_network():
+    config = dataclasses.replace(PRESETS["tiny"], gamma=0.9, reward_scale=0.5, reward_clip=2.0, huber_delta=1.0)
+    assert config.mask_wall_switches
+    rigged = types.SimpleNamespace(config=config, network=TableNetwork())
+    online = jnp.array(
+        [
+            [0.0, 1.0, 2.0],  # s of transition 0
+            [0.5, 0.25, 0.5],  # s of transition 1
+            [3.0, 0.0, 0.0],  # s of transition 2
+            [0.0, 0.0, 0.5],  # s of transition 3
+            [0.0, 2.0, 0.0],  # s' of transition 0: online argmax 1
+            [0.0, 0.0, 9.0],  # s' of transition 1: online argmax 2
+            [1.0, 0.0, 0.0],  # s' of transition 2: online argmax 0
+            [0.0, 0.0, 1.0],  # s' of transition 3: online argmax 2
+        ]
+    )
+    target = jnp.array([[7.0] * 3] * 4 + [[8.0, 1.5, 9.0], [4.0, 4.0, -1.0], [2.0, 6.0, 6.0], [5.0, 5.0, 0.25]])
+    batch = Batch(
+        obs=_frames([0, 1, 2, 3]),
+        action=jnp.array([2, 1, 0, 2], jnp.int32),
+        reward=jnp.array([10.0, -1.0, 1.0, 50.0]),  # 10 is clipped to 2 before scaling
+        terminated=jnp.array([False, True, False, False]),
+        wall_switch=jnp.array([False, False, False, True]),  # transition 3 learns a reward of 0
+        next_obs=_frames([4, 5, 6, 7]),
+        valid=jnp.array([True, True, False, True]),
+    )
+    loss, q_mean = Trainer._loss(rigged, {"q": online}, {"q": target}, batch)
+    td = np.array(
+        [
+            2.0 * 0.5 + 0.9 * 1.5 - 2.0,  # clipped, scaled reward; target's value of online argmax 1
+            -1.0 * 0.5 + 0.0 * -1.0 - 0.25,  # terminated: no bootstrap
+            0.0 + 0.9 * 0.25 - 0.5,  # wall switch: reward masked to 0, bootstrapped
+        ]
+    )
+    np.testing.assert_allclose(loss, np.mean([huber(x, 1.0) for x in td]), rtol=1e-6)
+    np.testing.assert_allclose(q_mean, np.mean(online[:4]), rtol=1e-6)
+
+    # The gradient reaches only Q(s, a) of unmasked transitions: the online net's values at s'
+    # choose the action but are not trained, and the target net gets no gradient at all.
+    grads = jax.grad(lambda p, t: Trainer._loss(rigged, p, t, batch)[0], argnums=(0, 1))({"q": online}, {"q": target})
+    expected = np.zeros((8, 3))
+    for row, action, error in ((0, 2, td[0]), (1, 1, td[1]), (3, 2, td[2])):
+        expected[row, action] = -error / 3  # d huber / d q = -td where |td| < delta; 3 unmasked
+    np.testing.assert_allclose(grads[0]["q"], expected, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(grads[1]["q"], np.zeros((8, 3)))
+
+    unmasked = dataclasses.replace(config, mask_wall_switches=False)
+    loss_unmasked, _ = Trainer._loss(
+        types.SimpleNamespace(config=unmasked, network=TableNetwork()), {"q": online}, {"q": target}, batch
+    )
+    td_unmasked = np.array([td[0], td[1], 2.0 * 0.5 + 0.9 * 0.25 - 0.5])  # 50 clipped to 2, scaled
+    np.testing.assert_allclose(loss_unmasked, np.mean([huber(x, 1.0) for x in td_unmasked]), rtol=1e-6)

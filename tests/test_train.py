@@ -1,0 +1,390 @@
+"""The trainer: epoch counters, the target network, epsilon, evaluation, a learning test on a
+small budget, resume, the NaN guard and the command line.
+
+Compiled once per session: the tiny preset's trainer and run come from conftest.py, and new
+trainers of the same config (run_training, the CLI) reuse them through the compilation cache.
+"""
+
+import csv
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import pathlib
+import shutil
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_peg import cli
+from mjx_peg.config import EnvConfig, RenderConfig
+from train.checkpoint import RunCheckpoints, config_to_dict, load_policy
+from train.config import NetworkConfig, TrainConfig
+from train.loop import Trainer, random_policy_success
+from train.run import TrainingError, run_training
+
+
+def tree_equal(a, b) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
+# ------------------------------------------------------------------------------------
+# (a) The epoch: counters, learning start, params and the target network
+# ------------------------------------------------------------------------------------
+def test_epoch_counters(tiny_config, tiny_history):
+    cfg = tiny_config
+    states, logs = tiny_history["states"], tiny_history["logs"]
+    assert cfg.updates_per_epoch == 2 and cfg.steps_per_epoch == 16
+    for e in range(4):
+        assert int(states[e].epoch) == e
+        assert int(states[e].env_steps) == e * cfg.num_envs * cfg.rollout_steps
+    # Epoch 1 collects 16 >= learning_starts env steps but only 4 time slots of each env: no
+    # whole window of frame_stack + 1 frames yet, so no gradient step. Then updates_per_epoch.
+    assert [bool(log.learning) for log in logs] == [False, True, True]
+    assert [int(s.grad_steps) for s in states] == [0, 0, 2, 4]
+    assert math.isnan(float(logs[0].loss)) and math.isnan(float(logs[0].q_mean))
+    assert all(math.isfinite(float(log.loss)) and float(log.loss) >= 0 for log in logs[1:])
+    assert logs[0].finished.shape == (cfg.rollout_steps, cfg.num_envs)
+
+
+def test_params_change_only_when_learning(tiny_history):
+    states = tiny_history["states"]
+    assert tree_equal(states[1].params, states[0].params)
+    assert not tree_equal(states[2].params, states[1].params)
+    assert not tree_equal(states[3].params, states[2].params)
+    for old, new in zip(jax.tree.leaves(states[2].params), jax.tree.leaves(states[3].params), strict=True):
+        assert np.all(np.isfinite(new)) and old.shape == new.shape
+
+
+def test_target_is_not_copied_before_target_period(tiny_config, tiny_history):
+    states = tiny_history["states"]
+    assert tiny_config.target_period > int(states[3].grad_steps)
+    assert tree_equal(states[0].target_params, states[0].params)  # starts as a copy
+    assert tree_equal(states[3].target_params, states[0].params)  # and stays, 4 < 500 steps
+
+
+@pytest.mark.parametrize("target_update", ["hard", "polyak"])
+def test_target_update_counts_gradient_steps(tiny_config, tiny_history, target_update):
+    """`_update` with target_period=2: copied on every second gradient step; Polyak otherwise."""
+    cfg = dataclasses.replace(tiny_config, target_period=2, target_update=target_update, polyak_tau=0.25)
+    trainer = Trainer(cfg)
+    update = jax.jit(trainer._update)
+    start = tiny_history["states"][2]  # a replay with transitions, params != target
+    carry = (start.params, start.target_params, start.opt_state, start.rng, start.grad_steps, start.replay)
+    assert int(start.grad_steps) == 2
+    for step in (3, 4, 5, 6):
+        params, target, *_ = carry
+        carry, (loss, _) = update(carry, None)
+        new_params, new_target, _, _, grad_steps, _ = jax.device_get(carry)
+        assert int(grad_steps) == step and np.isfinite(loss)
+        assert not tree_equal(new_params, params)
+        if target_update == "hard":
+            assert tree_equal(new_target, new_params if step % 2 == 0 else target)
+        else:
+            expected = jax.tree.map(lambda p, t: 0.25 * p + 0.75 * t, new_params, target)
+            for x, y in zip(jax.tree.leaves(new_target), jax.tree.leaves(expected), strict=True):
+                np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7)
+
+
+def test_epsilon_schedule(tiny_config, tiny_trainer, tiny_history):
+    cfg = tiny_config  # 1.0 -> 0.05 over 32 env steps
+    assert float(tiny_trainer.epsilon(0)) == pytest.approx(1.0)
+    assert float(tiny_trainer.epsilon(8)) == pytest.approx(1.0 - 0.95 / 4)
+    assert float(tiny_trainer.epsilon(cfg.epsilon_decay_steps)) == pytest.approx(0.05)
+    assert float(tiny_trainer.epsilon(10 * cfg.epsilon_decay_steps)) == pytest.approx(0.05)
+    # Each epoch reports epsilon at its last env step count: 16, 32, 48.
+    logs = tiny_history["logs"]
+    np.testing.assert_allclose([float(log.epsilon) for log in logs], [0.525, 0.05, 0.05], rtol=1e-6)
+
+
+def test_rollout_fills_the_replay_with_the_env_frames(tiny_config, tiny_history):
+    """What the rollout stores agrees with the env's own frame stacks, resets and rewards."""
+    states, logs = tiny_history["states"], tiny_history["logs"]
+    k = tiny_config.env.render.frame_stack
+    steps = 3 * tiny_config.rollout_steps  # per env, all stored (64 slots)
+    final, items = states[3], states[3].replay.items
+    assert int(final.replay.count) == steps and int(final.replay.write_index) == steps
+    assert items.frame.dtype == np.uint8
+    finished = np.concatenate([log.finished for log in logs])  # (steps, envs): the state after step t is done
+    # Slot t holds the state at time t: a reset step exactly when the state before it was done.
+    np.testing.assert_array_equal(items.is_reset[1:steps], finished[:-1])
+    assert not items.is_reset[0].any() and items.is_reset[steps:].all()
+    np.testing.assert_array_equal(items.step_count[0], 0)
+    np.testing.assert_array_equal(
+        items.step_count[1:steps], np.where(items.is_reset[: steps - 1], 0, items.step_count[: steps - 1] + 1)
+    )
+    np.testing.assert_array_equal(items.frame[0], states[0].env_state.obs[..., -1])
+    np.testing.assert_array_equal(items.reward[steps - 1], final.env_state.reward)
+    np.testing.assert_array_equal(items.terminated[:steps], np.concatenate([log.success for log in logs]))
+    # Envs whose episode ran through all the steps: the current stack holds the last k - 1 stored
+    # frames (and one not stored yet), and the return is the sum of the stored rewards.
+    whole = ~finished.any(axis=0)
+    assert whole.any()
+    stored = np.moveaxis(items.frame[steps - k + 1 : steps], 0, -1)  # (envs, H, W, k - 1)
+    np.testing.assert_array_equal(stored[whole], final.env_state.obs[whole][..., :-1])
+    np.testing.assert_allclose(
+        items.reward[:steps, whole].sum(axis=0), final.episode_return[whole], rtol=1e-5, atol=1e-4
+    )
+
+
+# ------------------------------------------------------------------------------------
+# (a) Evaluation and the random baseline
+# ------------------------------------------------------------------------------------
+def test_evaluation_returns_one_result_per_episode(tiny_config, tiny_trainer, tiny_history):
+    params = tiny_history["states"][3].params
+    result = jax.device_get(tiny_trainer.evaluate(params, seed=5))
+    env = tiny_config.env
+    n = tiny_config.eval_envs
+    for field in dataclasses.fields(result):
+        assert getattr(result, field.name).shape == (n,), field.name
+    assert set(np.unique(result.success).tolist()) <= {False, True}
+    assert np.all((result.length >= 1) & (result.length <= env.max_steps))
+    assert set(result.position.tolist()) <= set(env.start_positions)
+    assert np.all(np.isfinite(result.episode_return)) and np.all(result.final_distance_mm >= 0)
+    assert np.all((result.final_angle_deg >= 0) & (result.final_angle_deg <= 90))
+    # An episode succeeds at the goal or runs to the step limit.
+    at_goal = (result.final_distance_mm <= env.success_distance_mm) & (result.final_angle_deg <= env.success_angle_deg)
+    np.testing.assert_array_equal(result.success, at_goal)
+    assert np.all(result.length[~result.success] == env.max_steps)
+    again = jax.device_get(tiny_trainer.evaluate(params, seed=5))
+    assert tree_equal(again, result)
+
+
+def test_random_policy_success_is_a_rate(tiny_config, tiny_trainer):
+    rate = random_policy_success(tiny_trainer, seed=3, num_episodes=tiny_config.eval_envs)
+    assert 0.0 <= rate <= 1.0
+    assert rate * tiny_config.eval_envs == pytest.approx(round(rate * tiny_config.eval_envs))
+
+
+# ------------------------------------------------------------------------------------
+# (b) Learning on a small budget
+# ------------------------------------------------------------------------------------
+LEARNING_CONFIG = TrainConfig(
+    # The paper's scene and actions, made learnable in a few thousand CPU env steps: reaching the
+    # grasp point (d <= 10 mm) is success whatever the angle, within 25 steps, from 32x32 frames.
+    env=EnvConfig(render=RenderConfig(image_size=32, supersample=1), success_angle_deg=90.0, max_steps=25),
+    network=NetworkConfig(conv_features=(16, 16), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=64),
+    num_envs=16,
+    rollout_steps=16,
+    total_env_steps=6144,
+    replay_ratio=0.25,
+    batch_size=32,
+    buffer_size=16384,
+    learning_starts=1024,
+    learning_rate=5e-4,
+    target_period=200,
+    epsilon_decay_steps=6000,
+    # Eq. 1 pays (d_t - d_t+1)|d_t - d_t+1|: small steps away and big steps back earn reward
+    # on a closed loop, which far-sighted policies learn to prefer to finishing. A shorter
+    # horizon makes heading straight for the goal optimal.
+    gamma=0.8,
+    eval_every=8,
+    eval_envs=128,
+    checkpoint_every=24,
+)
+LEARNING_JOB = textwrap.dedent(
+    """
+    import json, pathlib, sys
+    from train.checkpoint import train_config_from_dict
+    from train.run import run_training
+
+    config = train_config_from_dict(json.loads(sys.argv[1]))
+    run_dir = pathlib.Path(sys.argv[2]) / "run"
+    result = run_training(config, run_dir, progress=False, baseline_episodes=config.eval_envs)
+    curve = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+    print("RESULT " + json.dumps({
+        "greedy": result.final_eval["success_rate"], "random": result.random_success,
+        "env_steps": result.env_steps, "seconds": result.wall_seconds,
+        "curve": [(r["env_steps"], r["success_rate"], r["final_distance_mm"]) for r in curve],
+    }))
+    """
+)
+# Started with the session (conftest.background_jobs), so it compiles beside the other tests.
+BACKGROUND_JOBS = {
+    "learning": (
+        [sys.executable, "-c", LEARNING_JOB, json.dumps(config_to_dict(LEARNING_CONFIG))],
+        {**os.environ, "JAX_PLATFORMS": "cpu"},
+    )
+}
+
+
+@pytest.fixture(scope="module")
+def learning_job(background_jobs):
+    return background_jobs
+
+
+def test_learns_to_beat_the_random_policy(learning_job):
+    result = learning_job.result("learning", timeout=1200)
+    greedy, random = result["greedy"], result["random"]
+    print(
+        f"\nlearning test: greedy success {greedy:.1%} vs random policy {random:.1%} "
+        f"({LEARNING_CONFIG.eval_envs} episodes each) after {result['env_steps']} env steps, "
+        f"{result['seconds']:.0f} s; curve (env steps, greedy success, final d mm): {result['curve']}"
+    )
+    assert result["env_steps"] == LEARNING_CONFIG.total_env_steps
+    assert greedy >= random + 0.3, result
+
+
+# ------------------------------------------------------------------------------------
+# (c) An interrupted and resumed run reproduces the uninterrupted one
+# ------------------------------------------------------------------------------------
+def read_episodes(run_dir):
+    with (run_dir / "episodes.csv").open(newline="") as f:
+        return list(csv.reader(f))
+
+
+def read_evals(run_dir):
+    records = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines() if line.strip()]
+    for record in records:
+        assert record.pop("wall_seconds") > 0
+    return records
+
+
+def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_run, tmp_path, capsys):
+    run_a, result_a = tiny_run
+    assert result_a.epochs == tiny_config.num_epochs == 4
+    run_b = tmp_path / "b"
+    first = run_training(tiny_config, run_b, progress=False, stop_after_epochs=2)
+    assert first.epochs == 2 and RunCheckpoints(run_b, 2).latest_epoch() == 2
+    printed = capsys.readouterr().out
+    # The replay's size line: frame bytes plus the per-step fields.
+    assert f"x {64 * 64 + 15} B" in printed
+    # The config passed on resume is ignored: the run's own config.json is used.
+    second = run_training(dataclasses.replace(tiny_config, seed=99), run_b, resume=True, progress=False)
+    assert second.epochs == 4 and second.env_steps == result_a.env_steps
+
+    assert read_episodes(run_b) == read_episodes(run_a)
+    evals_a = read_evals(run_a)
+    assert [e["epoch"] for e in evals_a] == [2, 4]
+    assert read_evals(run_b) == evals_a
+    policy_a, policy_b = load_policy(run_a), load_policy(run_b / "policy")
+    assert tree_equal(policy_a.params, policy_b.params)
+    assert policy_a.metadata["epoch"] == policy_b.metadata["epoch"] == 4
+    assert second.final_eval == result_a.final_eval
+
+
+def test_resume_needs_a_run(tiny_config, tmp_path):
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        run_training(tiny_config, tmp_path / "empty", resume=True, progress=False)
+
+
+# ------------------------------------------------------------------------------------
+# (d) The NaN guard
+# ------------------------------------------------------------------------------------
+def test_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(
+    tiny_config, tiny_trainer, tiny_history, tiny_run, tmp_path, monkeypatch
+):
+    """Params turned to NaN after epoch 2 make the real compiled epoch's loss NaN in epoch 3."""
+
+    class PoisonedTrainer(Trainer):
+        def epoch(self, ts):
+            if int(ts.epoch) == 2:
+                ts = ts.replace(params=jax.tree.map(lambda p: p * jnp.nan, ts.params))
+            return super().epoch(ts)
+
+    monkeypatch.setattr("train.run.Trainer", PoisonedTrainer)
+    run_dir = tmp_path / "nan"
+    with pytest.raises(TrainingError, match=r"loss is nan at epoch 3.*epoch 2"):
+        run_training(tiny_config, run_dir, progress=False)
+
+    checkpoints = RunCheckpoints(run_dir, tiny_config.keep_checkpoints)
+    assert checkpoints.latest_epoch() == 2
+    like = tiny_history["states"][0]
+    abstract = jax.tree.map(
+        lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), like, tiny_trainer.state_shardings(like)
+    )
+    restored = jax.device_get(checkpoints.restore(2, abstract))
+    checkpoints.close()
+    # The epoch-2 state of the poisoned run is that of the tiny run and of the tiny trainer.
+    assert int(restored.epoch) == 2 and int(restored.env_steps) == 32
+    assert tree_equal(restored, tiny_history["states"][2])
+    policy = load_policy(run_dir)  # exported at the epoch-2 evaluation
+    assert policy.metadata["epoch"] == 2
+    assert tree_equal(policy.params, restored.params)
+    assert read_episodes(run_dir) == [row for row in read_episodes(tiny_run[0]) if row[1] in ("epoch", "1", "2")]
+
+
+# ------------------------------------------------------------------------------------
+# (e) The command line
+# ------------------------------------------------------------------------------------
+def exit_status(argv) -> int:
+    """`mjx-peg ARGV`'s exit status: main's return value, or the code tyro exits with."""
+    try:
+        return cli.main(argv)
+    except SystemExit as exit_:
+        return exit_.code
+
+
+def tree_digest(folder: pathlib.Path) -> dict:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()
+    }
+
+
+def test_cli_unknown_preset(capsys):
+    assert exit_status(["train", "--preset", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and "tiny" in err
+
+
+def test_cli_invalid_field_value(tmp_path, capsys):
+    run_dir = tmp_path / "never"
+    assert exit_status(["train", "--preset", "tiny", "--config.gamma", "1.5", "--run-dir", str(run_dir)]) == 2
+    captured = capsys.readouterr()
+    assert "gamma" in captured.err + captured.out
+    assert not run_dir.exists()
+
+
+def test_cli_refuses_an_existing_run_without_resume(tiny_run, tmp_path, capsys):
+    run_dir = tmp_path / "existing"
+    shutil.copytree(tiny_run[0], run_dir)
+    before = tree_digest(run_dir)
+    assert exit_status(["train", "--preset", "tiny", "--run-dir", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert str(run_dir) in err and "--resume" in err and len(err.strip().splitlines()) == 1
+    assert tree_digest(run_dir) == before
+
+
+def test_cli_eval_of_a_missing_checkpoint(tmp_path, capsys):
+    missing = tmp_path / "nonexistent"
+    assert exit_status(["eval", str(missing)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(missing) in err
+
+
+@pytest.mark.parametrize("damage", ["garbage_sidecar", "no_params", "garbage_params", "empty_folder"])
+def test_cli_eval_of_a_corrupt_checkpoint(tiny_run, tmp_path, capsys, damage):
+    policy = tmp_path / "policy"
+    shutil.copytree(tiny_run[0] / "policy", policy)
+    if damage == "garbage_sidecar":
+        (policy / "policy.json").write_text("{not json")
+    elif damage == "no_params":
+        shutil.rmtree(policy / "params")
+    elif damage == "garbage_params":
+        for path in (policy / "params").rglob("*"):
+            if path.is_file():
+                path.write_bytes(b"\x00garbage" * 3)
+    else:
+        shutil.rmtree(policy)
+        policy.mkdir()
+    assert exit_status(["eval", str(policy)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert str(policy) in err and err.startswith("mjx-peg eval: checkpoint ")
+
+
+def test_cli_eval_prints_a_table(tiny_config, tiny_run, capsys):
+    run_dir, _ = tiny_run
+    assert exit_status(["eval", str(run_dir), "--episodes", str(tiny_config.eval_envs), "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.split()[:3] == ["position", "episodes", "success"])
+    rows = [line.split() for line in lines[header + 1 :] if line.split() and line.split()[0] in ("1", "2", "3", "all")]
+    assert rows[-1][0] == "all" and int(rows[-1][1]) == tiny_config.eval_envs
+    assert sum(int(r[1]) for r in rows[:-1]) == tiny_config.eval_envs
+    assert "random policy success rate" in out
