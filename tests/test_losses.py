@@ -8,9 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_peg import paper_reward
 from train.config import PRESETS
 from train.loop import Trainer
-from train.losses import ddqn_loss, double_q_target, double_q_td_error
+from train.losses import ddqn_loss, double_q_target, double_q_td_error, learning_rewards
 from train.replay import Batch
 
 # The online net prefers action 1 at s', the target net action 0: Double Q takes the target's
@@ -187,3 +188,36 @@ def test_trainer_loss_with_a_rigged_network():
     )
     td_unmasked = np.array([td[0], td[1], 2.0 * 0.5 + 0.9 * 0.25 - 0.5])  # 50 clipped to 2, scaled
     np.testing.assert_allclose(loss_unmasked, np.mean([huber(x, 1.0) for x in td_unmasked]), rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------
+# The reward the learner sees
+# ---------------------------------------------------------------------------------------
+def _learn(reward, switch=False, **overrides):
+    options = dict(mask_wall_switches=True, clip=100.0, transform="paper", scale=1.0) | overrides
+    return np.asarray(learning_rewards(jnp.asarray(reward, jnp.float32), jnp.asarray(switch), **options))
+
+
+def test_signed_sqrt_recovers_the_progress_of_eq_1():
+    d_t = np.array([20.0, 15.0, 30.0, 12.0])
+    d_next = np.array([14.0, 21.0, 22.0, 11.0])
+    raw = paper_reward(d_t, d_next, np.zeros(4), np.zeros(4))
+    np.testing.assert_allclose(_learn(raw, transform="signed_sqrt"), d_t - d_next, rtol=1e-6)
+    np.testing.assert_allclose(_learn(raw, transform="paper"), raw, rtol=1e-6)
+
+
+def test_eq_1_pays_for_a_loop_and_signed_sqrt_does_not():
+    # Three 6 mm steps away from the grasp point, then two 9 mm steps back to the start.
+    d = np.array([40.0, 46.0, 52.0, 58.0, 49.0, 40.0])
+    raw = paper_reward(d[:-1], d[1:], np.zeros(5), np.zeros(5))
+    assert raw.sum() == pytest.approx(-108 + 162)
+    assert _learn(raw, transform="signed_sqrt").sum() == pytest.approx(0.0, abs=1e-4)
+
+
+def test_wall_switches_are_masked_then_clipped_then_scaled():
+    out = _learn([4900.0, 4900.0, -50.0], switch=[True, False, False], scale=0.01)
+    np.testing.assert_allclose(out, [0.0, 1.0, -0.5], rtol=1e-6)
+    unmasked = _learn([4900.0], switch=[True], mask_wall_switches=False, clip=None)
+    np.testing.assert_allclose(unmasked, [4900.0])
+    with pytest.raises(ValueError, match="reward_transform"):
+        _learn([1.0], transform="cube")

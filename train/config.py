@@ -72,6 +72,9 @@ class TrainConfig:
     """Learn a reward of 0 where Eq. 1's angle term compares errors about two different walls
     (the closest wall changed within d_threshold): such rewards measure no progress, and a
     policy that hops across the boundary between walls can farm them."""
+    reward_transform: str = "paper"
+    """"paper": learn from Eq. 1 as it is; "signed_sqrt": from sign(r) sqrt(|r|), the progress
+    in mm or degrees, which no loop of moves can farm (use a reward_scale near 0.1 with it)."""
     reward_clip: float | None = 100.0
     """Raw rewards are clipped to [-reward_clip, reward_clip] before scaling (None: no clip).
     Eq. 1 jumps where the closest side changes (the angle error can jump by up to 90 degrees:
@@ -114,6 +117,9 @@ class TrainConfig:
         _require(0.0 <= self.gamma < 1.0, "gamma", "must be in [0, 1)")
         _require(self.reward_scale > 0, "reward_scale", "must be positive")
         _require(self.reward_clip is None or self.reward_clip > 0, "reward_clip", "must be positive or None")
+        _require(
+            self.reward_transform in ("paper", "signed_sqrt"), "reward_transform", "must be 'paper' or 'signed_sqrt'"
+        )
         _require(self.target_update in ("hard", "polyak"), "target_update", "must be 'hard' or 'polyak'")
         _require(0.0 < self.polyak_tau <= 1.0, "polyak_tau", "must be in (0, 1]")
         _require(self.huber_delta > 0, "huber_delta", "must be positive")

@@ -20,7 +20,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from mjx_peg import make_env
 from mjx_peg.env import State
 from train.config import TrainConfig
-from train.losses import ddqn_loss
+from train.losses import ddqn_loss, learning_rewards
 from train.networks import QNetwork
 from train.replay import FrameReplay, Item, ReplayState
 
@@ -185,15 +185,18 @@ class Trainer:
         q_next_online = jax.lax.stop_gradient(self.network.apply(params, batch.next_obs))
         q_next_target = self.network.apply(target_params, batch.next_obs)
         discount = cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32))
-        reward = batch.reward
-        if cfg.mask_wall_switches:
-            reward = jnp.where(batch.wall_switch, 0.0, reward)
-        if cfg.reward_clip is not None:
-            reward = jnp.clip(reward, -cfg.reward_clip, cfg.reward_clip)
+        reward = learning_rewards(
+            batch.reward,
+            batch.wall_switch,
+            mask_wall_switches=cfg.mask_wall_switches,
+            clip=cfg.reward_clip,
+            transform=cfg.reward_transform,
+            scale=cfg.reward_scale,
+        )
         loss, _ = ddqn_loss(
             q,
             batch.action,
-            reward * cfg.reward_scale,
+            reward,
             discount,
             q_next_online,
             q_next_target,

@@ -46,3 +46,24 @@ def ddqn_loss(q, actions, rewards, discounts, q_next_online, q_next_target, weig
     losses = optax.huber_loss(td, delta=huber_delta)
     loss = jnp.sum(losses * weights) / jnp.maximum(jnp.sum(weights), 1.0)
     return loss, td
+
+
+def learning_rewards(reward, wall_switch, *, mask_wall_switches: bool, clip, transform: str, scale: float):
+    """The reward the learner sees: Eq. 1's reward after the trainer's processing.
+
+    In order: rewards across a change of grasp wall are zeroed (if `mask_wall_switches`),
+    clipped to [-clip, clip] in Eq. 1's units (if `clip`), transformed, and scaled.
+    `transform="signed_sqrt"` inverts Eq. 1's signed square, sign(r) sqrt(|r|), which gives back
+    the progress d_t - d_t+1 (or the angle's): a difference of potentials, so no closed loop of
+    moves earns a positive undiscounted return, while Eq. 1 itself pays for some (three 6 mm
+    steps away and two 9 mm steps back earn -108 + 162).
+    """
+    if mask_wall_switches:
+        reward = jnp.where(wall_switch, 0.0, reward)
+    if clip is not None:
+        reward = jnp.clip(reward, -clip, clip)
+    if transform == "signed_sqrt":
+        reward = jnp.sign(reward) * jnp.sqrt(jnp.abs(reward))
+    elif transform != "paper":
+        raise ValueError(f"reward_transform: unknown transform {transform!r}")
+    return reward * scale
