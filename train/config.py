@@ -149,7 +149,7 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command: a 2-core CPU in under 15 minutes.
+    # The README's main command, sized for a 2-core CPU (100k env steps; its wall-clock is unmeasured).
     "cpu": TrainConfig(
         num_envs=16,
         rollout_steps=16,
