@@ -243,22 +243,21 @@ class Renderer:
         image = shade.reshape(n, s, n, s).mean(axis=(1, 3))
         return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
 
-    def segmentation(self, geom_xpos, geom_xmat, width: int | None = None, height: int | None = None):
-        """Geom ids of the full camera frame at one ray per pixel centre, (height, width) int32."""
+    def _frame_rays(self, width: int | None, height: int | None):
         width = width or self.config.frame_width
         height = height or self.config.frame_height
         uu, vv = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
         pixels = np.stack([uu.ravel(), vv.ravel()], axis=-1)
-        origin, directions = camera_rays(self._model, self.config.camera, width, height, pixels)
+        return (width, height), camera_rays(self._model, self.config.camera, width, height, pixels)
+
+    def segmentation(self, geom_xpos, geom_xmat, width: int | None = None, height: int | None = None):
+        """Geom ids of the full camera frame at one ray per pixel centre, (height, width) int32."""
+        (width, height), (origin, directions) = self._frame_rays(width, height)
         geom_id, _, _ = self.cast(geom_xpos, geom_xmat, origin, directions)
         return geom_id.reshape(height, width)
 
     def full_frame(self, geom_xpos, geom_xmat, width: int | None = None, height: int | None = None):
         """The whole camera frame in grayscale at one ray per pixel, (height, width) uint8."""
-        width = width or self.config.frame_width
-        height = height or self.config.frame_height
-        uu, vv = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-        pixels = np.stack([uu.ravel(), vv.ravel()], axis=-1)
-        origin, directions = camera_rays(self._model, self.config.camera, width, height, pixels)
+        (width, height), (origin, directions) = self._frame_rays(width, height)
         _, _, shade = self.cast(geom_xpos, geom_xmat, origin, directions)
         return jnp.round(jnp.clip(shade, 0, 1) * 255).astype(jnp.uint8).reshape(height, width)
