@@ -20,6 +20,8 @@ SUBCOMMANDS = {
     "eval": ("train.cli:eval_main", "evaluate a checkpoint's greedy policy"),
     "bench": ("mjx_peg.bench:main", "benchmarks: `bench env`, `bench train`"),
     "scene": ("mjx_peg.cli:scene_main", "regenerate or check the shipped MJCF scene files"),
+    "teleop": ("teleop.cli:main", "interactive semi-autonomous session (policy + handheld controller)"),
+    "study": ("teleop.study.cli:main", "the user study: `study run`, `study report`"),
 }
 
 
