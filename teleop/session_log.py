@@ -1,0 +1,254 @@
+"""The session log: one JSON object per line, written as the session goes, and its metrics.
+
+Records (each has "type"):
+
+- "header": the session's configuration, once at the top;
+- "trial_start": {"trial", "t", "source", "target", "mode"} (mode "semi" or "manual");
+- "tick": {"trial", "t", "mode", "hold_reason", "controller" (the sample the tick used, or
+  null: {"t", "position_mm", "orientation_wxyz", "clutch", "grip", "request_auto"}), "age_s",
+  "tool" (the instrument's command: "position_mm", "angles_deg", "jaw_deg"), "tip_mm",
+  "ring_mm", "d_mm", "angle_deg", "action", "latency_ms", "override_mm", "override_deg",
+  "raw_override_mm", "events"};
+- "trial_end": {"trial", "t", "success", "reason", "T_s", "M_mm"}.
+
+Times "t" are session seconds (the simulated clock); a tick's "t" is its start. The writer
+flushes whenever a second of session time or of wall time has passed since the last flush,
+so a killed session loses at most its last second. M (controller travel, mm) and T
+(completion time, s) are pure functions of the records.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+LOG_FORMAT = 1
+
+
+def _plain(value):
+    """JSON-able form of numpy scalars and arrays (json.dumps's `default`)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    raise TypeError(f"not JSON-able: {type(value).__name__}")
+
+
+class SessionLog:
+    """Appends records to a JSONL file, flushing at least every `flush_s` (session or wall) seconds."""
+
+    def __init__(self, path: str | pathlib.Path, flush_s: float = 1.0):
+        self.path = pathlib.Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = self.path.open("w", encoding="utf-8")
+        self._flush_s = flush_s
+        self._last_flush_wall = time.monotonic()
+        self._last_flush_t: float | None = None
+
+    def write(self, record: dict) -> None:
+        """Writes one record; flushes to the OS if a flush interval has passed."""
+        self._file.write(json.dumps(record, default=_plain, separators=(",", ":")) + "\n")
+        t = record.get("t")
+        now = time.monotonic()
+        if self._last_flush_t is None and isinstance(t, int | float):
+            self._last_flush_t = float(t)
+        due_t = (
+            isinstance(t, int | float) and self._last_flush_t is not None and t - self._last_flush_t >= self._flush_s
+        )
+        if due_t or now - self._last_flush_wall >= self._flush_s or record.get("type") != "tick":
+            self.flush()
+            if isinstance(t, int | float):
+                self._last_flush_t = float(t)
+
+    def flush(self) -> None:
+        """Hands everything written so far to the OS (it survives a kill of this process)."""
+        if not self._file.closed:
+            self._file.flush()
+            self._last_flush_wall = time.monotonic()
+
+    def close(self) -> None:
+        """Flushes and closes the file; safe to call twice."""
+        if not self._file.closed:
+            self._file.flush()
+            self._file.close()
+
+    def __enter__(self) -> SessionLog:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
+
+
+def read_log(path: str | pathlib.Path) -> list[dict]:
+    """The records of a session log; a last line cut short by a kill is skipped.
+
+    Raises:
+        FileNotFoundError: if there is no such file.
+        ValueError: naming the file and line, if a line before the last is not JSON.
+    """
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"session log {path}: no such file")
+    lines = path.read_text(encoding="utf-8").splitlines()
+    records = []
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            if number == len(lines):
+                break  # the line being written when the session was killed
+            raise ValueError(f"session log {path}: line {number} is not JSON") from None
+    return records
+
+
+# ---------------------------------------------------------------------------------------
+# Metrics
+# ---------------------------------------------------------------------------------------
+def controller_positions(records: Iterable[dict]) -> list[np.ndarray]:
+    """The controller positions (mm) of the tick records, in order, skipping ticks without one."""
+    positions = []
+    for record in records:
+        if record.get("type") != "tick":
+            continue
+        controller = record.get("controller")
+        if controller and controller.get("position_mm") is not None:
+            positions.append(np.asarray(controller["position_mm"], float))
+    return positions
+
+
+def controller_travel_mm(records: Iterable[dict], min_step_mm: float = 0.0) -> float:
+    """M: the length of the controller's path (mm) over the tick records.
+
+    Consecutive positions are joined by straight lines (across a dropout too: the hand went
+    at least that far). With `min_step_mm` > 0, a position counts only once it is that far
+    from the last counted one, which keeps tracking jitter out of M.
+    """
+    travel, last = 0.0, None
+    for position in controller_positions(records):
+        if last is None:
+            last = position
+            continue
+        step = float(np.linalg.norm(position - last))
+        if step >= min_step_mm:
+            travel += step
+            last = position
+    return travel
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialMetrics:
+    """A trial's outcome as the log tells it."""
+
+    trial: int
+    """Index of the trial in the session (0 first)."""
+    source: int | None
+    """Position the ring started on (None: where the previous trial left it)."""
+    target: int
+    """Position the ring had to reach."""
+    mode: str
+    """"semi" (the policy could drive) or "manual"."""
+    success: bool
+    """The ring ended on the target peg, released."""
+    T_s: float | None
+    """Completion time: from the trial's start to the ring resting on the target peg (None: failed)."""
+    M_mm: float
+    """Controller travel during the trial."""
+    duration_s: float
+    """Session time the trial took, success or not."""
+
+
+def trial_records(records: Sequence[dict], trial: int) -> list[dict]:
+    """The records of one trial."""
+    return [r for r in records if r.get("trial") == trial]
+
+
+def trial_metrics(records: Sequence[dict], min_step_mm: float = 0.0) -> list[TrialMetrics]:
+    """M, T and success of every trial in a log, computed from its records alone.
+
+    A trial without a "trial_end" record (a killed session) is reported as failed, with the
+    time and travel up to its last tick.
+    """
+    metrics = []
+    starts = [r for r in records if r.get("type") == "trial_start"]
+    for start in starts:
+        index = start["trial"]
+        rows = trial_records(records, index)
+        ticks = [r for r in rows if r.get("type") == "tick"]
+        end = next((r for r in rows if r.get("type") == "trial_end"), None)
+        success = bool(end and end.get("success"))
+        t_end = end["t"] if end else (ticks[-1]["t"] if ticks else start["t"])
+        duration = float(t_end - start["t"])
+        metrics.append(
+            TrialMetrics(
+                trial=index,
+                source=start.get("source"),
+                target=start["target"],
+                mode=start.get("mode", "semi"),
+                success=success,
+                T_s=duration if success else None,
+                M_mm=controller_travel_mm(ticks, min_step_mm),
+                duration_s=duration,
+            )
+        )
+    return metrics
+
+
+def override_latencies(records: Sequence[dict], threshold_mm: float) -> list[dict]:
+    """For each override event: how long after the raw controller crossed the threshold it came.
+
+    The raw controller's distance from the override reference ("raw_override_mm", logged each
+    tick) first exceeds `threshold_mm` at some tick; the override event (detected on the
+    filtered pose) follows. Motion onset is the first tick at which the raw distance is above
+    zero in the same stretch.
+
+    Returns:
+        One dict per override: {"t", "after_crossing_s", "after_onset_s", "ticks_after_crossing"};
+        a latency is None if the stretch before the override has no such tick (a rotation override).
+    """
+    ticks = [r for r in records if r.get("type") == "tick"]
+    results = []
+    stretch_start = 0
+    for i, tick in enumerate(ticks):
+        events = tick.get("events", ())
+        if any(e in ("auto", "handover", "auto gave up", "recovered") for e in events) and "override" not in events:
+            stretch_start = i
+        if "override" not in events:
+            continue
+        window = ticks[stretch_start : i + 1]
+        crossing = next((k for k, r in enumerate(window) if r.get("raw_override_mm", 0.0) > threshold_mm), None)
+        onset = next((k for k, r in enumerate(window) if r.get("raw_override_mm", 0.0) > 1e-9), None)
+        results.append(
+            {
+                "t": tick["t"],
+                "after_crossing_s": None if crossing is None else tick["t"] - window[crossing]["t"],
+                "after_onset_s": None if onset is None else tick["t"] - window[onset]["t"],
+                "ticks_after_crossing": None if crossing is None else len(window) - 1 - crossing,
+            }
+        )
+        stretch_start = i + 1
+    return results
+
+
+def summarize(metrics: Sequence[TrialMetrics]) -> dict:
+    """Means of M and T (successful trials) and the success rate, per mode."""
+    summary = {}
+    for mode in sorted({m.mode for m in metrics}):
+        rows = [m for m in metrics if m.mode == mode]
+        done = [m for m in rows if m.success]
+        summary[mode] = {
+            "trials": len(rows),
+            "success_rate": len(done) / len(rows),
+            "M_mm": float(np.mean([m.M_mm for m in done])) if done else math.nan,
+            "T_s": float(np.mean([m.T_s for m in done])) if done else math.nan,
+        }
+    return summary
