@@ -227,10 +227,14 @@ class PegTransferEnv:
             rng=rng,
         )
 
+    def next_setpoint(self, setpoint, action):
+        """The setpoint (x, y, roll) after one action index, clamped to the workspace and roll range."""
+        step = jnp.asarray(self._action_steps)[jnp.clip(action, 0, NUM_ACTIONS - 1)]
+        return jnp.clip(setpoint + step, self._setpoint_low, self._setpoint_high)
+
     def _advance(self, state: State, action):
         """Applies one action: new setpoint, physics substeps."""
-        step = jnp.asarray(self._action_steps)[jnp.clip(action, 0, NUM_ACTIONS - 1)]
-        setpoint = jnp.clip(state.setpoint + step, self._setpoint_low, self._setpoint_high)
+        setpoint = self.next_setpoint(state.setpoint, action)
         data = state.data.replace(ctrl=self.ctrl_for(setpoint, self._jaw_open))
 
         def substep(data, _):
