@@ -1,0 +1,796 @@
+"""The interactive semi-autonomous runtime: MuJoCo (C) physics, the policy, the person's device.
+
+A `Session` runs ring transfers (trials) on the shared scene, with contacts and gravity. Each
+tick is one control period: as many physics steps as the training env's `substeps` (20 ms by
+default), so the policy decides exactly at the env's rate. Per tick:
+
+1. read the device's latest sample and judge it (`autonomy.sample_fault`: no data, marker
+   lost, orientation lost, stale);
+2. update the autonomy state machine (`teleop.autonomy`): AUTO, MANUAL, CLUTCH or HOLD;
+3. command the instrument:
+   - AUTO: first, if needed, move at the mapping's speed limits to the coarse-control pose
+     (the env's fixed tip height, wrist straight, jaws at the env's opening); then the
+     policy's action moves the setpoint exactly as `PegTransferEnv` does (x, y, roll steps,
+     clamped to the workspace and the roll range) and the setpoint jumps, as in training;
+   - MANUAL: the clutched relative mapping (`teleop.mapping`) drives every tool joint and the
+     jaws, speed-limited, interpolated over the physics steps;
+   - HOLD, CLUTCH: the command stays where it is;
+4. step the physics;
+5. in AUTO, render the endoscope frame with the shared renderer (`mjx_peg.renderer`) on the
+   `MjData`, push it on the frame stack, measure d and the angle error (`mjx_peg.task`) and
+   choose the next action: one jitted call, whose wall time is the decision latency. Reaching
+   d <= 10 mm and angle <= 5 degrees (the env's success) hands over: HOLD until the person moves;
+6. check completion (the ring on the target peg, released), log the tick, tell observers.
+
+The session runs as fast as it can on a simulated clock (headless: `run()`) or paced to the
+wall clock (`run(realtime=True)`), and reports its real-time factor and decision latencies.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import time
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_peg import scene as scene_lib
+from mjx_peg import scripted
+from mjx_peg.config import EnvConfig
+from mjx_peg.dimensions import scene_dimensions
+from mjx_peg.renderer import Renderer
+from mjx_peg.task import action_table, grasp_errors
+from teleop import autonomy as autonomy_lib
+from teleop import mapping as mapping_lib
+from teleop.autonomy import Mode
+from teleop.config import SessionConfig, TrialConfig
+from teleop.devices.base import ControllerSample, Device
+from teleop.mapping import ToolCommand
+from teleop.session_log import LOG_FORMAT, SessionLog, controller_travel_mm
+
+_MM = 1e-3
+
+
+# ---------------------------------------------------------------------------------------
+# Clocks
+# ---------------------------------------------------------------------------------------
+class SimulatedClock:
+    """A clock the session sets to its simulated time each tick (headless runs).
+
+    Call it for the time, like `time.monotonic`; give the same object to devices that stamp
+    samples (the replay and scripted devices) so that ages are measured in session time.
+    """
+
+    def __init__(self, start_s: float = 0.0):
+        self._now = float(start_s)
+
+    def __call__(self) -> float:
+        return self._now
+
+    def set(self, now_s: float) -> None:
+        """Moves the clock to `now_s`."""
+        self._now = float(now_s)
+
+
+# ---------------------------------------------------------------------------------------
+# What the session reports
+# ---------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class SessionView:
+    """A read-only snapshot of one tick, for observers (the scripted operator, displays)."""
+
+    t_s: float
+    """Session time at the end of the tick."""
+    trial: int
+    """Index of the current trial."""
+    mode: Mode
+    """Mode during the tick."""
+    hold_reason: str | None
+    """Why the mode is HOLD, if it is."""
+    command: ToolCommand
+    """The instrument's command after the tick."""
+    tip_mm: np.ndarray
+    """(3,) measured tool-tip position."""
+    tip_rotation: np.ndarray
+    """(3, 3) measured tip frame (its x axis is the jaws' opening axis)."""
+    ring_mm: np.ndarray
+    """(3,) ring centre."""
+    ring_rotation: np.ndarray
+    """(3, 3) ring orientation."""
+    target_peg_mm: np.ndarray
+    """(2,) centre of the target peg."""
+    d_mm: float
+    """Distance from the tip to the grasp point (the coarse goal's d)."""
+    angle_deg: float
+    """Angle error of the jaws against the grasped wall's normal."""
+    events: tuple[str, ...]
+    """Events of the tick."""
+    complete: bool
+    """The ring is on the target peg, released: the trial is done."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TickInfo:
+    """What one tick did."""
+
+    t_s: float
+    """Session time at the start of the tick."""
+    mode: Mode
+    hold_reason: str | None
+    events: tuple[str, ...]
+    action: int | None
+    """The policy's action applied this tick (AUTO only)."""
+    d_mm: float
+    angle_deg: float
+    latency_ms: float | None
+    """Wall time of the policy's decision after this tick's physics (render + network + measure)."""
+    compute_ms: float
+    """Wall time of the whole tick."""
+    complete: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialResult:
+    """The outcome of one trial."""
+
+    trial: int
+    source: int | None
+    target: int
+    mode: str
+    """"semi" (the policy could drive) or "manual"."""
+    success: bool
+    """The ring ended on the target peg, released."""
+    reason: str
+    """"complete", "time limit" or "stopped"."""
+    T_s: float | None
+    """Completion time (None if it failed)."""
+    M_mm: float
+    """Controller travel during the trial."""
+    duration_s: float
+    """Session time the trial took."""
+    decisions: int
+    """Policy decisions made."""
+    events: tuple[tuple[float, str], ...]
+    """(session time, event) of every event in the trial."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunStats:
+    """Timing of a stretch of ticks."""
+
+    ticks: int
+    sim_s: float
+    """Session time simulated."""
+    wall_s: float
+    """Wall time taken."""
+    compute_s: float
+    """Wall time spent computing ticks (excluding any sleep to pace real time)."""
+    late_ticks: int
+    """Ticks that ended behind the wall clock by more than a control period (real-time runs)."""
+    decision_latency_ms: tuple[float, ...]
+    """Every decision's latency."""
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second of computing: above 1 keeps up with real time."""
+        return self.sim_s / self.compute_s if self.compute_s > 0 else math.inf
+
+    def latency_summary(self) -> dict:
+        """Median, 95th percentile, maximum and count of the decision latencies (ms)."""
+        values = np.asarray(self.decision_latency_ms)
+        if values.size == 0:
+            return {"count": 0}
+        return {
+            "count": int(values.size),
+            "median_ms": float(np.median(values)),
+            "p95_ms": float(np.percentile(values, 95)),
+            "max_ms": float(values.max()),
+        }
+
+
+# ---------------------------------------------------------------------------------------
+# The policy at the runtime
+# ---------------------------------------------------------------------------------------
+class GraspMeter:
+    """d (mm) and the angle error (degrees) of a `MjData`, as the env measures them (jitted)."""
+
+    def __init__(self, model: mujoco.MjModel):
+        geometry = scripted.SceneGeometry.from_model(model)
+        self._tip = geometry.tip_site
+        self._ring = geometry.ring_body
+        midpoints = (geometry.wall_midpoints[:, :2] / _MM).astype(np.float32)
+        normals = geometry.wall_normals[:, :2]
+        normals = (normals / np.linalg.norm(normals, axis=-1, keepdims=True)).astype(np.float32)
+        self._sides = (jnp.asarray(midpoints), jnp.asarray(normals))
+        self._measure = jax.jit(self.measure_arrays)
+
+    def measure_arrays(self, site_xpos, site_xmat, ring_xpos, ring_xmat):
+        """Pure: d, angle, side from the tip site's and the ring's world poses (metres)."""
+        return grasp_errors(site_xpos[:2] / _MM, site_xmat[:2, 0], ring_xpos[:2] / _MM, ring_xmat[:2, :2], *self._sides)
+
+    def poses(self, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
+        """The arrays `measure_arrays` reads, as float32."""
+        return (
+            np.asarray(data.site_xpos[self._tip], np.float32),
+            np.asarray(data.site_xmat[self._tip], np.float32).reshape(3, 3),
+            np.asarray(data.xpos[self._ring], np.float32),
+            np.asarray(data.xmat[self._ring], np.float32).reshape(3, 3),
+        )
+
+    def __call__(self, data: mujoco.MjData) -> tuple[float, float, int]:
+        d, angle, side = self._measure(*self.poses(data))
+        return float(d), float(angle), int(side)
+
+
+class Autopilot:
+    """A policy acting on the runtime's `MjData`: frame (shared renderer) -> stack -> Q-network -> action.
+
+    One jitted function renders the observation frame from the geoms' poses, pushes it on the
+    frame stack (or fills the stack with it, as a reset does), evaluates the network, and
+    measures d and the angle error. Build one per model and reuse it across sessions: it
+    compiles on the first call.
+    """
+
+    def __init__(self, policy, model: mujoco.MjModel):
+        self.policy = policy
+        self.env_config: EnvConfig = policy.env_config
+        self.renderer = Renderer(model, self.env_config.render)
+        self.meter = GraspMeter(model)
+        network = policy.network
+        stack = self.env_config.render.frame_stack
+
+        def decide(params, obs, fresh, geom_xpos, geom_xmat, site_xpos, site_xmat, ring_xpos, ring_xmat):
+            frame = self.renderer.frame(geom_xpos, geom_xmat)  # (H, W) uint8
+            pushed = jnp.concatenate([obs[..., 1:], frame[..., None]], axis=-1)
+            obs = jnp.where(fresh, jnp.repeat(frame[..., None], stack, axis=-1), pushed)
+            q = network.apply(params, obs[None])[0]  # (27,)
+            d, angle, side = self.meter.measure_arrays(site_xpos, site_xmat, ring_xpos, ring_xmat)
+            return obs, jnp.argmax(q).astype(jnp.int32), d, angle, side
+
+        self._decide = jax.jit(decide)
+        size = self.env_config.render.image_size
+        self._empty = np.zeros((size, size, stack), np.uint8)
+        self.obs = self._empty
+
+    def decide(self, data: mujoco.MjData, fresh: bool) -> tuple[int, float, float, float]:
+        """The next action for the scene in `data`; `fresh` restarts the frame stack.
+
+        Returns:
+            (action, d_mm, angle_deg, latency_s): latency is the wall time of the call.
+        """
+        start = time.perf_counter()
+        geom_xpos = np.asarray(data.geom_xpos, np.float32)
+        geom_xmat = np.asarray(data.geom_xmat, np.float32).reshape(-1, 3, 3)
+        obs, action, d, angle, _ = self._decide(
+            self.policy.params, self.obs, np.bool_(fresh), geom_xpos, geom_xmat, *self.meter.poses(data)
+        )
+        self.obs = np.asarray(obs)
+        action, d, angle = int(action), float(d), float(angle)
+        return action, d, angle, time.perf_counter() - start
+
+    def warm_up(self, data: mujoco.MjData) -> float:
+        """Compiles the decision function on `data`; returns the seconds it took."""
+        start = time.perf_counter()
+        self.decide(data, fresh=True)
+        self.obs = self._empty
+        return time.perf_counter() - start
+
+
+# ---------------------------------------------------------------------------------------
+# The session
+# ---------------------------------------------------------------------------------------
+def _jsonable_sample(sample: ControllerSample | None) -> dict | None:
+    if sample is None:
+        return None
+    return {
+        "t": sample.timestamp_s,
+        "position_mm": None if sample.position_mm is None else [round(float(v), 4) for v in sample.position_mm],
+        "orientation_wxyz": None
+        if sample.orientation_wxyz is None
+        else [round(float(v), 7) for v in sample.orientation_wxyz],
+        "clutch": bool(sample.clutch),
+        "grip": float(sample.grip),
+        "request_auto": bool(sample.request_auto),
+    }
+
+
+class Session:
+    """One person (or a device standing in for one) doing ring transfers with the policy's help.
+
+    Args:
+        device: the input device (connected by the caller, e.g. `with device:`).
+        policy: a `train.checkpoint.Policy` (from `load_policy`); None for manual-only sessions.
+        config: the session's configuration.
+        clock: the device clock (`time.monotonic` for hardware); None: a `SimulatedClock` the
+            session sets to its own time each tick (give the same clock to the device).
+        log_path: where to write the session log (JSONL); None: no file.
+        observers: called with a `SessionView` after every tick (e.g. `operator.observe`).
+        hooks: called with `(session, TickInfo)` after every tick (viewer, video recorder).
+        autopilot: an `Autopilot` built for this scene, to reuse its compiled decision function.
+
+    Use: `session.start_trial(TrialConfig(...))`, then `session.step()` per tick or
+    `session.run()` to the end of the trial (`TrialResult`); `run_trial` does both.
+    """
+
+    def __init__(
+        self,
+        device: Device,
+        policy=None,
+        config: SessionConfig | None = None,
+        *,
+        clock: Callable[[], float] | None = None,
+        log_path: str | pathlib.Path | None = None,
+        observers: Sequence[Callable[[SessionView], None]] = (),
+        hooks: Sequence[Callable[[Session, TickInfo], None]] = (),
+        autopilot: Autopilot | None = None,
+    ):
+        config = config if config is not None else SessionConfig()
+        env_config = config.env
+        if policy is not None:
+            if env_config is not None and env_config != policy.env_config:
+                raise ValueError("env: differs from the policy's env config (leave it None to use the policy's)")
+            env_config = policy.env_config
+        env_config = env_config or EnvConfig()
+        if config.autonomy.start_mode == "auto" and (policy is None or not config.autonomy.allow_auto):
+            raise ValueError("autonomy.start_mode: 'auto' needs a policy (--checkpoint) and allow_auto")
+        self.config = config
+        self.env_config = env_config
+        self.device = device
+        self.policy = policy
+        self.clock = clock if clock is not None else SimulatedClock()
+        self.observers = list(observers)
+        self.hooks = list(hooks)
+
+        path = env_config.scene_file or scene_lib.asset_path(env_config.layout)
+        self.model = scene_lib.load_scene(path)  # contacts and gravity on: the real task
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self.geometry = scripted.SceneGeometry.from_model(self.model)
+        dims = scene_dimensions(env_config.layout)
+        self.layout = dims.layout
+        self.dt = env_config.substeps * self.model.opt.timestep
+        """Control period: one tick, one policy decision (s)."""
+
+        m = self.model
+        joint_deg = [np.degrees(m.jnt_range[m.joint(j).id]) for j in ("roll", "wrist_pitch", "wrist_yaw")]
+        jaw_deg = np.degrees(m.jnt_range[m.joint(scene_lib.JAW_JOINTS[0]).id])
+        self.limits = mapping_lib.limits_for(config.mapping, self.layout.workspace, joint_deg, jaw_deg)
+        wrist = m.body("wrist")
+        self._wrist_height_mm = float(wrist.pos[2]) / _MM
+        if abs(m.site(scene_lib.TIP_SITE).pos[2] / _MM + self._wrist_height_mm) > 1e-6:
+            raise ValueError("scene: the tip site must sit below the wrist pivot by the wrist's height")
+        # AUTO's MDP, as PegTransferEnv defines it: setpoint (x mm, y mm, roll deg) steps,
+        # clamped to the workspace and the roll range, at the fixed height, jaws at the env's opening.
+        self._action_steps = action_table(env_config.dx_mm, env_config.dy_mm, env_config.droll_deg).astype(np.float64)
+        x0, y0, x1, y1 = self.layout.workspace
+        self._auto_low = np.array([x0, y0, joint_deg[0][0]])
+        self._auto_high = np.array([x1, y1, joint_deg[0][1]])
+        self._tip_height_mm = self.layout.tip_height
+        self._auto_jaw_deg = dims.instrument.jaw_open_deg
+        self._pegs_mm = {
+            p: m.geom(f"peg_{self.layout.positions[p - 1]}").pos[:2] / _MM
+            for p in range(1, len(self.layout.positions) + 1)
+        }
+        instrument = m.body("instrument").id
+        self._tool_geoms = {g for g in range(m.ngeom) if m.body_rootid[m.geom_bodyid[g]] == instrument}
+        self._ring_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self.geometry.ring_body}
+
+        if policy is not None and config.autonomy.allow_auto:
+            self.autopilot = autopilot if autopilot is not None else Autopilot(policy, self.model)
+        else:
+            self.autopilot = None
+        self.meter = self.autopilot.meter if self.autopilot is not None else GraspMeter(self.model)
+        self._rng = np.random.default_rng(config.seed)
+        self.log = SessionLog(log_path, config.log_flush_s) if log_path is not None else None
+        if self.log is not None:
+            self.log.write(
+                {
+                    "type": "header",
+                    "format": LOG_FORMAT,
+                    "t": 0.0,
+                    "config": dataclasses.asdict(config),
+                    "env": dataclasses.asdict(env_config),
+                    "device": getattr(device, "name", type(device).__name__),
+                    "policy": None if policy is None else policy.metadata,
+                    "dt": self.dt,
+                }
+            )
+        self.time_s = 0.0
+        self._tick_index = 0
+        self._trial_index = -1
+        self._trial: TrialConfig | None = None
+        self._trial_done = True
+        self._result: TrialResult | None = None
+        self.results: list[TrialResult] = []
+
+    # ----------------------------------------------------------------------------------
+    # Conversions between the command and the actuators
+    # ----------------------------------------------------------------------------------
+    def actuator_targets(self, command: ToolCommand) -> np.ndarray:
+        """Actuator setpoints (x, y, z, roll, pitch, yaw, jaw, jaw; metres and radians) for a command.
+
+        The tip sits `h` below the wrist pivot, which sits `h` above the slides' point, so
+        slides = tip - h (e_z - R e_z): with the wrist straight, the slides are the tip.
+        """
+        rotation = command.rotation
+        h = self._wrist_height_mm
+        slides_mm = command.position_mm - h * (np.array([0.0, 0.0, 1.0]) - rotation[:, 2])
+        jaw = math.radians(command.jaw_deg)
+        return np.array([*(slides_mm * _MM), *np.radians(command.angles_deg), jaw, jaw])
+
+    def command_from_actuators(self, ctrl: np.ndarray) -> ToolCommand:
+        """The command whose actuator setpoints are `ctrl` (8 values in `actuator_targets`' order)."""
+        angles = np.degrees(ctrl[3:6])
+        rotation = mapping_lib.tool_rotation(angles)
+        slides_mm = np.asarray(ctrl[:3]) / _MM
+        tip = slides_mm + self._wrist_height_mm * (np.array([0.0, 0.0, 1.0]) - rotation[:, 2])
+        return ToolCommand(tip, angles, math.degrees(0.5 * (ctrl[6] + ctrl[7])))
+
+    def _apply(self, command: ToolCommand) -> None:
+        self.data.ctrl[self.geometry.actuators] = self.actuator_targets(command)
+
+    def auto_setpoint(self, setpoint: np.ndarray, action: int) -> np.ndarray:
+        """AUTO's MDP: the setpoint (x mm, y mm, roll deg) after `action`, clamped as the env clamps it."""
+        return np.clip(setpoint + self._action_steps[action], self._auto_low, self._auto_high)
+
+    def _auto_pose(self, command: ToolCommand) -> ToolCommand:
+        """The coarse-control pose nearest `command`: fixed height, wrist straight, env's jaw opening."""
+        x, y, roll = np.clip(
+            [command.position_mm[0], command.position_mm[1], command.angles_deg[0]], self._auto_low, self._auto_high
+        )
+        return ToolCommand([x, y, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
+
+    # ----------------------------------------------------------------------------------
+    # Trials
+    # ----------------------------------------------------------------------------------
+    def peg_mm(self, position: int) -> np.ndarray:
+        """Centre (mm) of the peg at a position in the paper's numbering."""
+        return self._pegs_mm[position].copy()
+
+    def start_trial(self, trial: TrialConfig | None = None) -> None:
+        """Places the ring (unless `source_position` is None) and the instrument, and starts timing."""
+        trial = trial if trial is not None else TrialConfig()
+        if trial.target_position not in self._pegs_mm:
+            raise ValueError(f"target_position: the layout has no position {trial.target_position}")
+        rng = self._rng
+        if trial.source_position is not None:
+            yaw = rng.uniform(0.0, 360.0) if trial.ring_yaw_deg is None else trial.ring_yaw_deg
+            scripted.place_ring(self.model, self.data, self.peg_mm(trial.source_position) * _MM, math.radians(yaw))
+        if trial.tool_xy_mm is None:
+            x0, y0, x1, y1 = self.layout.region_a
+            tool_xy = rng.uniform([x0, y0], [x1, y1])
+        else:
+            tool_xy = np.asarray(trial.tool_xy_mm, float)
+        roll = rng.uniform(-90.0, 90.0) if trial.tool_roll_deg is None else trial.tool_roll_deg
+        start = ToolCommand([*tool_xy, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
+        scripted.place_tool(
+            self.model, self.data, start.position_mm * _MM, math.radians(roll), math.radians(self._auto_jaw_deg)
+        )
+        self._apply(start)
+        mujoco.mj_forward(self.model, self.data)
+        self._trial_index += 1
+        self._trial = trial
+        self._trial_done = False
+        self._trial_start_s = self.time_s
+        self._trial_records: list[dict] = []
+        self._trial_events: list[tuple[float, str]] = []
+        self._decisions = 0
+        self._command = start
+        self._autonomy = autonomy_lib.initial_state(self.config.autonomy)
+        self._mapping = mapping_lib.MappingState()
+        self._auto_active = False
+        self._next_action: int | None = None
+        self._setpoint = np.array([*tool_xy, roll])
+        self._goal_reached = False
+        self._target_mm = self.peg_mm(trial.target_position)
+        self._result = None
+        self._write(
+            {
+                "type": "trial_start",
+                "trial": self._trial_index,
+                "t": self.time_s,
+                "source": trial.source_position,
+                "target": trial.target_position,
+                "mode": self.trial_mode,
+                "tool": start.as_dict(),
+                "ring_mm": (self.data.xpos[self.geometry.ring_body] / _MM).round(4).tolist(),
+            }
+        )
+
+    @property
+    def trial_mode(self) -> str:
+        """ "semi" if the policy can drive in this session, else "manual"."""
+        return "semi" if self.autopilot is not None else "manual"
+
+    @property
+    def mode(self) -> Mode:
+        """The current mode."""
+        return self._autonomy.mode
+
+    @property
+    def command(self) -> ToolCommand:
+        """The instrument's current command."""
+        return self._command
+
+    @property
+    def trial_done(self) -> bool:
+        """The current trial has ended (or none was started)."""
+        return self._trial_done
+
+    def ring_released_on_target(self) -> bool:
+        """The ring sits on the target peg and touches nothing of the instrument."""
+        if not scripted.ring_on_peg(self.model, self.data, self._target_mm * _MM):
+            return False
+        for contact in self.data.contact[: self.data.ncon]:
+            pair = {int(contact.geom1), int(contact.geom2)}
+            if pair & self._ring_geoms and pair & self._tool_geoms:
+                return False
+        return True
+
+    # ----------------------------------------------------------------------------------
+    # One tick
+    # ----------------------------------------------------------------------------------
+    def step(self) -> TickInfo:
+        """One control period: device, autonomy, command, physics, policy, completion, log."""
+        if self._trial_done:
+            raise RuntimeError("step: no trial running; call start_trial first")
+        wall_start = time.perf_counter()
+        cfg = self.config
+        t = self.time_s
+        if isinstance(self.clock, SimulatedClock):
+            self.clock.set(t)
+        now = self.clock()
+        try:
+            sample = self.device.latest()
+            fault = autonomy_lib.sample_fault(cfg.autonomy, sample, now)
+        except Exception as error:  # a device failing mid-session holds the instrument, never crashes it
+            sample = None
+            fault = f"device error: {(str(error).splitlines() or [type(error).__name__])[0]}"
+        state, events = autonomy_lib.update(
+            cfg.autonomy,
+            self._autonomy,
+            sample,
+            fault,
+            self.dt,
+            goal_reached=self._goal_reached,
+            auto_available=self.autopilot is not None,
+        )
+        events = list(events)
+        mode = state.mode
+        self._goal_reached = False
+        if mode is not Mode.AUTO:
+            self._auto_active = False
+            self._next_action = None
+        if mode is not Mode.MANUAL:
+            self._mapping = mapping_lib.MappingState()  # re-engages (both poses recorded) on return
+
+        previous = self._command
+        action = None
+        interpolate = True
+        if mode is Mode.AUTO:
+            if not self._auto_active:
+                goal = self._auto_pose(previous)
+                self._command = mapping_lib.rate_limit(cfg.mapping, previous, goal, self.dt)
+                if self._command.close_to(goal, 1e-9):
+                    self._auto_active = True
+                    self._setpoint = np.array([goal.position_mm[0], goal.position_mm[1], goal.angles_deg[0]])
+                    events.append("auto engaged")
+            else:
+                if self._next_action is None:
+                    self._next_action, _, _, latency = self.autopilot.decide(self.data, fresh=True)
+                action = self._next_action
+                self._setpoint = self.auto_setpoint(self._setpoint, action)
+                x, y, roll = self._setpoint
+                self._command = ToolCommand([x, y, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
+                state = autonomy_lib.count_decision(state)
+                self._decisions += 1
+                interpolate = False  # the env's setpoint jumps; so does this one
+        elif mode is Mode.MANUAL:
+            assert sample is not None
+            self._mapping, self._command = mapping_lib.follow(
+                cfg.mapping,
+                self.limits,
+                self._mapping,
+                previous,
+                sample.position_mm,
+                sample.orientation_wxyz,
+                sample.grip,
+                sample.clutch,
+                self.dt,
+            )
+        self._autonomy = state
+
+        # --- physics ---------------------------------------------------------------------
+        substeps = self.env_config.substeps
+        start_ctrl = self.actuator_targets(previous)
+        end_ctrl = self.actuator_targets(self._command)
+        for k in range(1, substeps + 1):
+            ctrl = start_ctrl + (k / substeps) * (end_ctrl - start_ctrl) if interpolate else end_ctrl
+            self.data.ctrl[self.geometry.actuators] = ctrl
+            mujoco.mj_step(self.model, self.data)
+        self._tick_index += 1
+        self.time_s = self._tick_index * self.dt
+
+        # --- policy, measurement ----------------------------------------------------------
+        latency = None
+        if mode is Mode.AUTO and self._auto_active:
+            self._next_action, d, angle, latency = self.autopilot.decide(self.data, fresh=False)
+            self._goal_reached = d <= self.env_config.success_distance_mm and angle <= self.env_config.success_angle_deg
+        else:
+            d, angle, _ = self.meter(self.data)
+
+        complete = self.ring_released_on_target()
+        for event in events:
+            self._trial_events.append((t, event))
+        compute_ms = 1e3 * (time.perf_counter() - wall_start)
+        info = TickInfo(
+            t_s=t,
+            mode=mode,
+            hold_reason=state.hold_reason,
+            events=tuple(events),
+            action=action,
+            d_mm=d,
+            angle_deg=angle,
+            latency_ms=None if latency is None else 1e3 * latency,
+            compute_ms=compute_ms,
+            complete=complete,
+        )
+        self._log_tick(info, sample, now)
+        view = self.view(info)
+        for observer in self.observers:
+            observer(view)
+        for hook in self.hooks:
+            hook(self, info)
+        if complete:
+            self._end_trial(True, "complete")
+        elif self.time_s - self._trial_start_s >= self._trial.time_limit_s - 1e-9:
+            self._end_trial(False, "time limit")
+        return info
+
+    def view(self, info: TickInfo) -> SessionView:
+        """The snapshot observers get after a tick."""
+        g = self.geometry
+        return SessionView(
+            t_s=self.time_s,
+            trial=self._trial_index,
+            mode=info.mode,
+            hold_reason=info.hold_reason,
+            command=self._command,
+            tip_mm=self.data.site_xpos[g.tip_site] / _MM,
+            tip_rotation=self.data.site_xmat[g.tip_site].reshape(3, 3).copy(),
+            ring_mm=self.data.xpos[g.ring_body] / _MM,
+            ring_rotation=self.data.xmat[g.ring_body].reshape(3, 3).copy(),
+            target_peg_mm=self._target_mm.copy(),
+            d_mm=info.d_mm,
+            angle_deg=info.angle_deg,
+            events=info.events,
+            complete=info.complete,
+        )
+
+    def _log_tick(self, info: TickInfo, sample: ControllerSample | None, now: float) -> None:
+        g = self.geometry
+        state = self._autonomy
+        record = {
+            "type": "tick",
+            "trial": self._trial_index,
+            "t": round(info.t_s, 6),
+            "mode": str(info.mode),
+            "hold_reason": info.hold_reason,
+            "controller": _jsonable_sample(sample),
+            "age_s": None if sample is None else round(now - sample.timestamp_s, 6),
+            "tool": self._command.as_dict(),
+            "tip_mm": (self.data.site_xpos[g.tip_site] / _MM).round(4).tolist(),
+            "ring_mm": (self.data.xpos[g.ring_body] / _MM).round(4).tolist(),
+            "d_mm": round(info.d_mm, 4),
+            "angle_deg": round(info.angle_deg, 4),
+            "action": info.action,
+            "latency_ms": None if info.latency_ms is None else round(info.latency_ms, 3),
+            "override_mm": round(state.override_mm, 4),
+            "override_deg": round(state.override_deg, 4),
+            "raw_override_mm": round(state.raw_override_mm, 4),
+            "events": list(info.events),
+        }
+        self._trial_records.append(record)
+        self._write(record)
+
+    def _write(self, record: dict) -> None:
+        if self.log is not None:
+            self.log.write(record)
+
+    def _end_trial(self, success: bool, reason: str) -> None:
+        t_end = self.time_s
+        duration = t_end - self._trial_start_s
+        result = TrialResult(
+            trial=self._trial_index,
+            source=self._trial.source_position,
+            target=self._trial.target_position,
+            mode=self.trial_mode,
+            success=success,
+            reason=reason,
+            T_s=duration if success else None,
+            M_mm=controller_travel_mm(self._trial_records),
+            duration_s=duration,
+            decisions=self._decisions,
+            events=tuple(self._trial_events),
+        )
+        self._write(
+            {
+                "type": "trial_end",
+                "trial": self._trial_index,
+                "t": round(t_end, 6),
+                "success": success,
+                "reason": reason,
+                "T_s": result.T_s,
+                "M_mm": result.M_mm,
+            }
+        )
+        self._trial_done = True
+        self._result = result
+        self.results.append(result)
+
+    def stop_trial(self) -> TrialResult:
+        """Ends the running trial as failed ("stopped"); returns its result."""
+        if not self._trial_done:
+            self._end_trial(False, "stopped")
+        return self._result
+
+    # ----------------------------------------------------------------------------------
+    # Running
+    # ----------------------------------------------------------------------------------
+    def run(
+        self, realtime: bool = False, until: Callable[[TickInfo], bool] | None = None
+    ) -> tuple[TrialResult | None, RunStats]:
+        """Ticks until the trial ends (or `until(info)` is true), as fast as possible or in real time.
+
+        Returns:
+            (the trial's result, or None if `until` stopped it first; timing of the ticks run).
+        """
+        wall_start = time.perf_counter()
+        sim_start = self.time_s
+        ticks, compute, late, latencies = 0, 0.0, 0, []
+        while not self._trial_done:
+            tick_start = time.perf_counter()
+            info = self.step()
+            compute += time.perf_counter() - tick_start
+            ticks += 1
+            if info.latency_ms is not None:
+                latencies.append(info.latency_ms)
+            if realtime:
+                behind = (time.perf_counter() - wall_start) - (self.time_s - sim_start)
+                if behind < 0:
+                    time.sleep(-behind)
+                elif behind > self.dt:
+                    late += 1
+            if until is not None and until(info):
+                break
+        stats = RunStats(
+            ticks=ticks,
+            sim_s=self.time_s - sim_start,
+            wall_s=time.perf_counter() - wall_start,
+            compute_s=compute,
+            late_ticks=late,
+            decision_latency_ms=tuple(latencies),
+        )
+        return (self._result if self._trial_done else None), stats
+
+    def run_trial(self, trial: TrialConfig | None = None, realtime: bool = False) -> tuple[TrialResult, RunStats]:
+        """Starts a trial and runs it to its end."""
+        self.start_trial(trial)
+        result, stats = self.run(realtime=realtime)
+        return result, stats
+
+    def close(self) -> None:
+        """Closes the session log (the device is the caller's to close)."""
+        if self.log is not None:
+            self.log.close()
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
