@@ -503,6 +503,16 @@ class Session:
         )
 
     @property
+    def trial(self) -> TrialConfig | None:
+        """The current (or last) trial's configuration."""
+        return self._trial
+
+    @property
+    def target_mm(self) -> np.ndarray | None:
+        """Centre (mm) of the current trial's target peg."""
+        return None if self._trial is None else self._target_mm.copy()
+
+    @property
     def trial_mode(self) -> str:
         """ "semi" if the policy can drive in this session, else "manual"."""
         return "semi" if self.autopilot is not None else "manual"

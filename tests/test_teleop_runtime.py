@@ -1,0 +1,260 @@
+"""The interactive runtime: headless sessions with the scripted and replay devices, a real exported
+policy, MuJoCo (C) physics with contacts, the shared renderer; faults; video; the CLI.
+
+`pytest -s` prints the measured figures (M, T, policy latency, real-time factor, override latency).
+"""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_peg import scene as scene_lib
+from mjx_peg.renderer import geom_poses
+from mjx_peg.scripted import SceneGeometry
+from teleop.autonomy import Mode
+from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
+from teleop.devices.base import Device, DeviceError
+from teleop.devices.replay import ReplayDevice
+from teleop.devices.scripted import OperatorConfig, ScriptedOperator
+from teleop.runtime import Autopilot, Session, SimulatedClock
+from teleop.session_log import override_latencies, read_log, trial_metrics
+
+MANUAL = SessionConfig(autonomy=AutonomyConfig(start_mode="manual", allow_auto=False))
+SEMI = SessionConfig()
+TRIAL = TrialConfig(source_position=1, target_position=2, ring_yaw_deg=20.0, tool_xy_mm=(48.0, 4.0), tool_roll_deg=30.0)
+
+
+# ---------------------------------------------------------------------------------------
+# Fixtures: one exported policy and one compiled autopilot for the whole session
+# ---------------------------------------------------------------------------------------
+@pytest.fixture(scope="session")
+def policy_dir(tmp_path_factory):
+    """A policy folder exported from freshly initialised params of the CPU preset's network."""
+    from train.checkpoint import export_policy
+    from train.config import PRESETS
+    from train.networks import QNetwork
+
+    config = PRESETS["cpu"]
+    render = config.env.render
+    obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
+    params = QNetwork(config.network, 27).init(jax.random.PRNGKey(7), obs)
+    path = tmp_path_factory.mktemp("teleop") / "policy"
+    export_policy(path, jax.device_get(params), config, {"note": "fresh params, for tests"})
+    return path
+
+
+@pytest.fixture(scope="session")
+def policy(policy_dir):
+    from train.checkpoint import load_policy
+
+    return load_policy(policy_dir)
+
+
+@pytest.fixture(scope="session")
+def model():
+    return scene_lib.load_scene(scene_lib.asset_path("paper"))
+
+
+@pytest.fixture(scope="session")
+def autopilot(policy, model):
+    pilot = Autopilot(policy, model)
+    import mujoco
+
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    pilot.warm_up(data)
+    return pilot
+
+
+def operator_session(model, policy, config, log_path=None, operator_config=None, autopilot=None, wrap=None):
+    """A session driven by a scripted operator on a simulated clock (optionally wrapped by `wrap`)."""
+    clock = SimulatedClock()
+    operator = ScriptedOperator(SceneGeometry.from_model(model), config.mapping, operator_config, clock=clock)
+    device = wrap(operator, clock) if wrap else operator
+    session = Session(
+        device, policy, config, clock=clock, log_path=log_path, observers=[operator.observe], autopilot=autopilot
+    )
+    return session, operator
+
+
+def command_steps(records):
+    """Per tick: (mode, the command's position step (mm), its angle step (deg)) against the previous tick."""
+    steps, previous = [], None
+    for r in records:
+        if r["type"] != "tick":
+            continue
+        position, angles = np.array(r["tool"]["position_mm"]), np.array(r["tool"]["angles_deg"])
+        if previous is not None:
+            steps.append((r["mode"], np.linalg.norm(position - previous[0]), np.abs(angles - previous[1]).max()))
+        previous = (position, angles)
+    return steps
+
+
+# ---------------------------------------------------------------------------------------
+# AUTO is the training env's MDP
+# ---------------------------------------------------------------------------------------
+def test_auto_uses_the_env_mdp_and_its_pixels(env, policy, autopilot):
+    session = Session(
+        ScriptedOperator(SceneGeometry.from_model(autopilot.renderer._model)), policy, SEMI, autopilot=autopilot
+    )
+    assert session.dt == pytest.approx(env.config.substeps * env.mj_model.opt.timestep)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        setpoint_mm_deg = rng.uniform([-40, -35, -130], [60, 35, 130])
+        action = int(rng.integers(27))
+        env_setpoint = np.clip(
+            setpoint_mm_deg * [1e-3, 1e-3, math.pi / 180] + env._action_steps[action],
+            env._setpoint_low,
+            env._setpoint_high,
+        )
+        ours = session.auto_setpoint(setpoint_mm_deg, action) * [1e-3, 1e-3, math.pi / 180]
+        np.testing.assert_allclose(ours, env_setpoint, rtol=0, atol=1e-6)
+    # The AUTO command's actuator targets are the env's ctrl for the same setpoint.
+    session.start_trial(TRIAL)
+    command = session._auto_pose(session.command)
+    setpoint = np.array([*command.position_mm[:2] * 1e-3, math.radians(command.angles_deg[0])])
+    env_ctrl = np.asarray(env.ctrl_for(jnp.asarray(setpoint), env._jaw_open))[env._actuator_order]
+    np.testing.assert_allclose(session.actuator_targets(command), env_ctrl, atol=1e-6)
+    # The policy's first observation is the env's frame of the same MjData, stacked as a reset stacks it.
+    autopilot.decide(session.data, fresh=True)
+    frame = np.asarray(jax.jit(env.renderer.frame)(*geom_poses(session.data)))
+    np.testing.assert_array_equal(autopilot.obs, np.repeat(frame[..., None], 4, axis=-1))
+    session.close()
+
+
+# ---------------------------------------------------------------------------------------
+# Headless sessions
+# ---------------------------------------------------------------------------------------
+def test_semi_autonomous_session_completes_a_transfer(model, policy, autopilot, tmp_path):
+    log_path = tmp_path / "semi.jsonl"
+    session, operator = operator_session(
+        model, policy, SEMI, log_path, OperatorConfig(patience_s=2.0, reposition_after_lift=True), autopilot
+    )
+    result, stats = session.run_trial(TRIAL)
+    session.close()
+    events = [e for _, e in result.events]
+    assert result.success, (result, operator.phase)
+    assert result.mode == "semi" and result.decisions > 0
+    assert events[:2] == ["auto engaged", "override"] and "clutch" in events and "unclutch" in events
+    records = read_log(log_path)
+    (metrics,) = trial_metrics(records)
+    assert metrics.success and metrics.T_s == pytest.approx(result.T_s) and metrics.M_mm == pytest.approx(result.M_mm)
+    # The hand kept still while AUTO drove, until the operator began to take over.
+    ticks = [r for r in records if r["type"] == "tick"]
+    auto = [r for r in ticks if r["mode"] == "AUTO"]
+    (took_over,) = operator.override_started_s
+    still = {tuple(r["controller"]["position_mm"]) for r in auto if r["t"] <= took_over}
+    assert still == {tuple(OperatorConfig().hand_start_mm)}
+    assert all(r["tool"]["position_mm"][2] == 40.0 and r["tool"]["angles_deg"][1:] == [0, 0] for r in auto)
+    # The override is detected within 3 ticks of the raw hand crossing the threshold.
+    (latency,) = override_latencies(records, SEMI.autonomy.override_distance_mm)
+    assert latency["ticks_after_crossing"] <= 3
+    # No jump anywhere the person drives (override, clutch, release): steps stay under the speed limits.
+    limit_mm = SEMI.mapping.max_speed_mm_s * session.dt + 1e-6
+    limit_deg = SEMI.mapping.max_angular_speed_deg_s * session.dt + 1e-6
+    manual = [(mm, deg) for mode, mm, deg in command_steps(records) if mode in ("MANUAL", "CLUTCH", "HOLD")]
+    assert manual and all(mm <= limit_mm and deg <= limit_deg for mm, deg in manual)
+    lat = stats.latency_summary()
+    print(
+        f"\nsemi-autonomous: T {result.T_s:.2f} s, M {result.M_mm:.1f} mm, {result.decisions} decisions; "
+        f"policy latency median {lat['median_ms']:.2f} ms, p95 {lat['p95_ms']:.2f} ms; "
+        f"real-time factor {stats.real_time_factor:.2f}; override detected "
+        f"{latency['after_crossing_s'] * 1e3:.0f} ms after the hand crossed "
+        f"{SEMI.autonomy.override_distance_mm} mm ({latency['after_onset_s'] * 1e3:.0f} ms after it began to move)"
+    )
+
+
+@pytest.fixture(scope="module")
+def manual_log(model, tmp_path_factory):
+    log_path = tmp_path_factory.mktemp("manual") / "manual.jsonl"
+    session, _ = operator_session(model, None, MANUAL, log_path)
+    result, stats = session.run_trial(TRIAL)
+    session.close()
+    print(f"\nmanual: T {result.T_s:.2f} s, M {result.M_mm:.1f} mm; real-time factor {stats.real_time_factor:.2f}")
+    return log_path, result
+
+
+def test_manual_session_completes_a_transfer(manual_log):
+    log_path, result = manual_log
+    assert result.success and result.mode == "manual" and result.decisions == 0
+    assert all(r["mode"] == "MANUAL" for r in read_log(log_path) if r["type"] == "tick")
+
+
+def test_replay_reproduces_the_recorded_session(model, manual_log):
+    log_path, recorded = manual_log
+    clock = SimulatedClock()
+    with ReplayDevice(log_path, clock=clock) as device:
+        session = Session(device, None, MANUAL, clock=clock)
+        result, _ = session.run_trial(TRIAL)
+    assert result.success
+    assert result.T_s == pytest.approx(recorded.T_s) and result.M_mm == pytest.approx(recorded.M_mm)
+
+
+def test_replay_names_a_missing_log(tmp_path):
+    with pytest.raises(DeviceError, match=r"session log .*missing\.jsonl not found"):
+        ReplayDevice(tmp_path / "missing.jsonl").connect()
+
+
+# ---------------------------------------------------------------------------------------
+# Faults
+# ---------------------------------------------------------------------------------------
+class Dropouts(Device):
+    """Wraps a device and breaks it in windows of session time: each a (start, end, kind)."""
+
+    name = "dropouts"
+
+    def __init__(self, device, clock, windows):
+        self.device, self.clock, self.windows = device, clock, windows
+        self._frozen = None
+
+    def latest(self):
+        sample = self.device.latest()
+        now = self.clock()
+        kind = next((k for start, end, k in self.windows if start <= now < end), None)
+        if kind != "stale":
+            self._frozen = None
+        if kind == "marker":
+            return dataclasses.replace(sample, position_mm=None)
+        if kind == "imu":
+            return dataclasses.replace(sample, orientation_wxyz=None)
+        if kind == "stale":
+            self._frozen = self._frozen or sample
+            return self._frozen
+        if kind == "none":
+            return None
+        if kind == "raise":
+            raise DeviceError("IMU serial port /dev/ttyUSB0 not found")
+        return sample
+
+
+def test_faults_hold_log_and_recover_without_a_jump(model):
+    windows = [(0.6, 0.9, "marker"), (1.6, 1.8, "imu"), (2.6, 2.9, "stale"), (3.6, 3.7, "raise"), (4.6, 4.7, "none")]
+    session, _ = operator_session(model, None, MANUAL, wrap=lambda op, clock: Dropouts(op, clock, windows))
+    infos, commands = [], []
+    session.start_trial(TRIAL)
+    while not session.trial_done:
+        infos.append(session.step())
+        commands.append(session.command)
+    assert session.results[-1].success
+    faults = [(info.t_s, e) for info in infos for e in info.events if e.startswith("fault")]
+    assert [e for _, e in faults] == [
+        "fault: marker lost",
+        "fault: orientation lost",
+        "fault: stale sample",
+        "fault: device error: IMU serial port /dev/ttyUSB0 not found",
+        "fault: no data",
+    ]
+    assert [info.t_s for info in infos if "recovered" in info.events] == pytest.approx([0.9, 1.8, 2.9, 3.7, 4.7])
+    for k, info in enumerate(infos):
+        if info.mode is Mode.HOLD:  # the instrument holds ...
+            assert commands[k].close_to(commands[k - 1])
+        if "recovered" in info.events:  # ... and re-engages without a jump
+            np.testing.assert_array_equal(commands[k].position_mm, commands[k - 1].position_mm)
+            np.testing.assert_array_equal(commands[k].angles_deg, commands[k - 1].angles_deg)
+    # The stale fault comes once the frozen sample is older than 100 ms.
+    stale_t = next(t for t, e in faults if "stale" in e)
+    assert 2.6 + 0.1 - 1e-6 <= stale_t <= 2.6 + 0.12 + 1e-6
