@@ -166,7 +166,7 @@ def test_colour_marker_is_located_within_2mm():
         center = np.array([rng.uniform(-120, 120), rng.uniform(-80, 80), rng.uniform(300, 700)])
         observation = tracker.locate(*disc_frame(center, rng), INTRINSICS)
         errors.append(np.linalg.norm(observation.position_mm - center))
-    assert max(errors) < 2.0, errors  # measured: about 0.1 mm
+    assert max(errors) < 2.0, errors  # measured: 0.08 mm
 
 
 def test_red_marker_hue_wraps_through_zero():
@@ -188,8 +188,8 @@ def test_aruco_marker_is_located_within_2mm_at_any_tilt():
         observation = tracker.locate(*aruco_frame(rotation, translation, rng), INTRINSICS)
         errors.append(np.linalg.norm(observation.position_mm - translation))
         angle_errors.append(quat_angle_deg(observation.orientation_wxyz, quat_from_matrix(rotation)))
-    assert max(errors) < 2.0, errors  # measured: about 0.2 mm
-    assert max(angle_errors) < 5.0, angle_errors
+    assert max(errors) < 2.0, errors  # measured: 0.13 mm
+    assert max(angle_errors) < 3.0, angle_errors  # measured: 0.9 degrees
 
 
 def test_lost_marker_gives_no_position():
@@ -218,9 +218,9 @@ def test_webcam_aruco_pose_from_one_image():
         tip = translation + rotation @ np.array([0, -50.0, 0])
         relative_errors.append(np.linalg.norm(observation.position_mm - tip) / translation[2])
         angle_errors.append(quat_angle_deg(observation.orientation_wxyz, quat_from_matrix(rotation)))
-    # Without depth, distance comes from the marker's apparent size: about 1 % of it.
-    assert max(relative_errors) < 0.02, relative_errors
-    assert max(angle_errors) < 4.0, angle_errors
+    # Without depth, distance comes from the marker's apparent size (measured: 0.25 % of it, 0.3 degrees).
+    assert max(relative_errors) < 0.01, relative_errors
+    assert max(angle_errors) < 2.0, angle_errors
 
 
 # --- IMU ------------------------------------------------------------------------------------
