@@ -131,6 +131,8 @@ class TickInfo:
     """Wall time of the policy's decision after this tick's physics (render + network + measure)."""
     compute_ms: float
     """Wall time of the whole tick."""
+    physics_ms: float
+    """Wall time of the tick's physics steps."""
     complete: bool
 
 
@@ -191,6 +193,22 @@ class RunStats:
             "p95_ms": float(np.percentile(values, 95)),
             "max_ms": float(values.max()),
         }
+
+
+def paper_protocol(repeats: int = 9, time_limit_s: float = 180.0) -> list[TrialConfig]:
+    """The paper's user-study protocol: 1 to 2, reset to region A, 2 to 3, reset, 3 to 1; `repeats` times.
+
+    The first transfer of each repeat places the ring on position 1; the others leave it where
+    the previous transfer put it (a failed transfer therefore leaves it elsewhere).
+    """
+    if repeats < 1:
+        raise ValueError("repeats: must be at least 1")
+    legs = ((1, 2), (2, 3), (3, 1))
+    return [
+        TrialConfig(source_position=source if k == 0 else None, target_position=target, time_limit_s=time_limit_s)
+        for _ in range(repeats)
+        for k, (source, target) in enumerate(legs)
+    ]
 
 
 # ---------------------------------------------------------------------------------------
@@ -619,10 +637,12 @@ class Session:
         substeps = self.env_config.substeps
         start_ctrl = self.actuator_targets(previous)
         end_ctrl = self.actuator_targets(self._command)
+        physics_start = time.perf_counter()
         for k in range(1, substeps + 1):
             ctrl = start_ctrl + (k / substeps) * (end_ctrl - start_ctrl) if interpolate else end_ctrl
             self.data.ctrl[self.geometry.actuators] = ctrl
             mujoco.mj_step(self.model, self.data)
+        physics_ms = 1e3 * (time.perf_counter() - physics_start)
         self._tick_index += 1
         self.time_s = self._tick_index * self.dt
 
@@ -648,6 +668,7 @@ class Session:
             angle_deg=angle,
             latency_ms=None if latency is None else 1e3 * latency,
             compute_ms=compute_ms,
+            physics_ms=physics_ms,
             complete=complete,
         )
         self._log_tick(info, sample, now)
@@ -787,6 +808,10 @@ class Session:
             decision_latency_ms=tuple(latencies),
         )
         return (self._result if self._trial_done else None), stats
+
+    def run_trials(self, trials: Sequence[TrialConfig], realtime: bool = False) -> list[TrialResult]:
+        """Runs trials one after another (the ring stays where a trial left it if its source is None)."""
+        return [self.run_trial(trial, realtime)[0] for trial in trials]
 
     def run_trial(self, trial: TrialConfig | None = None, realtime: bool = False) -> tuple[TrialResult, RunStats]:
         """Starts a trial and runs it to its end."""

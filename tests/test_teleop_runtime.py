@@ -258,3 +258,57 @@ def test_faults_hold_log_and_recover_without_a_jump(model):
     # The stale fault comes once the frozen sample is older than 100 ms.
     stale_t = next(t for t, e in faults if "stale" in e)
     assert 2.6 + 0.1 - 1e-6 <= stale_t <= 2.6 + 0.12 + 1e-6
+
+
+# ---------------------------------------------------------------------------------------
+# The command line (headless video included)
+# ---------------------------------------------------------------------------------------
+def test_cli_headless_manual_session_records_a_video(tmp_path, capsys):
+    import cv2
+
+    from mjx_peg.cli import main
+
+    video, log = tmp_path / "out.mp4", tmp_path / "session.jsonl"
+    argv = ["teleop", "--mode", "manual", "--device", "scripted", "--headless", "--record", str(video)]
+    assert main([*argv, "--log", str(log), "--time-limit", "30"]) == 0
+    out = capsys.readouterr().out
+    assert "transfer 1: 1 -> 2 (manual): T " in out and f"session log: {log}" in out
+    (metrics,) = trial_metrics(read_log(log))
+    assert metrics.success
+    capture = cv2.VideoCapture(str(video))
+    frames = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = capture.read()
+    assert ok and frame.shape == (480, 640, 3)
+    assert frames == pytest.approx(25 * metrics.T_s, abs=2)  # 25 frames per simulated second
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--checkpoint", "{tmp}/missing", "--device", "scripted"], "checkpoint {tmp}/missing: no such file"),
+        (["--checkpoint", "{tmp}/corrupt", "--device", "scripted"], "checkpoint {tmp}/corrupt/policy.json: malformed"),
+        (["--mode", "manual", "--device", "replay", "--replay-log", "{tmp}/x.jsonl"], "session log {tmp}/x.jsonl"),
+        (["--mode", "manual", "--device", "keyboard"], "--device keyboard needs the viewer"),
+        (["--mode", "manual", "--device", "webcam", "--camera", "{tmp}/no-camera"], "camera {tmp}/no-camera"),
+        (["--device", "scripted", "--source", "2", "--target", "2"], "--target: must differ"),
+    ],
+)
+def test_cli_bad_input_exits_2_with_one_line(argv, message, tmp_path, capsys):
+    from mjx_peg.cli import main
+
+    (tmp_path / "corrupt").mkdir()
+    (tmp_path / "corrupt" / "policy.json").write_text("{not json")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(["teleop", *argv, "--headless", "--log", str(tmp_path / "log.jsonl")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("mjx-peg teleop:")]
+    assert len(err) == 1 and message.replace("{tmp}", str(tmp_path)) in err[0], err
+
+
+def test_bench_reports_latency_and_real_time_factor(policy, autopilot):
+    from teleop.bench import format_report, run_bench
+
+    report = run_bench(policy, auto_seconds=1.0, realtime_seconds=0.0, autopilot=autopilot)
+    auto = report["auto"]
+    assert auto["ticks"] == 50 and auto["decision_latency"]["count"] >= 45
+    assert auto["real_time_factor"] > 0 and report["manual"]["success"]
+    print("\n" + format_report(report))

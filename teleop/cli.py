@@ -1,0 +1,225 @@
+"""`mjx-peg teleop`: an interactive (or headless) semi-autonomous session, its benchmark, calibration.
+
+    mjx-peg teleop --checkpoint PATH --device handheld|webcam|keyboard|replay|scripted
+                   [--mode semi|manual] [--headless] [--record out.mp4] [--log session.jsonl]
+                   [--source 1 --target 2 | --protocol REPEATS] [--replay-log LOG] ...
+    mjx-peg teleop bench [--checkpoint PATH] [--seconds 20] [--json out.json]
+    mjx-peg teleop calibrate ...      (teleop.calibration)
+
+Without `--checkpoint`, semi-autonomous mode uses the newest policy under `checkpoints/`.
+Bad arguments, a missing or corrupt checkpoint, a missing camera, serial port or log: exit
+status 2 with a one-line message naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+import time
+
+DEVICES = ("handheld", "webcam", "keyboard", "replay", "scripted")
+
+
+def _usage_error(message: str):
+    from mjx_peg.cli import UsageError
+
+    return UsageError(message)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mjx-peg teleop",
+        description="Semi-autonomous peg transfer: the policy approaches (AUTO), you take over by moving "
+        "the controller (MANUAL), a pedal or key hands back. Subcommands: bench, calibrate.",
+    )
+    parser.add_argument("--checkpoint", help="policy folder (or run folder); default: newest under checkpoints/")
+    parser.add_argument("--device", choices=DEVICES, required=True, help="the input device")
+    parser.add_argument("--mode", choices=("semi", "manual"), default="semi", help="policy may drive, or manual only")
+    parser.add_argument("--headless", action="store_true", help="no window (scripted/replay run on simulated time)")
+    parser.add_argument("--record", type=pathlib.Path, help="write a video of the session (.mp4)")
+    parser.add_argument("--log", type=pathlib.Path, help="session log (JSONL); default: runs/teleop/<time>.jsonl")
+    parser.add_argument("--source", type=int, default=1, choices=(1, 2, 3), help="position the ring starts on")
+    parser.add_argument("--target", type=int, default=2, choices=(1, 2, 3), help="position to transfer it to")
+    parser.add_argument("--protocol", type=int, metavar="REPEATS", help="the paper's 1-2, 2-3, 3-1 protocol, repeated")
+    parser.add_argument("--time-limit", type=float, default=180.0, help="seconds per transfer before it fails")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the ring's yaw and the tool's start")
+    parser.add_argument("--scale", type=float, default=0.5, help="motion scaling: tool mm per controller mm")
+    parser.add_argument("--calibration", type=pathlib.Path, help="camera-to-scene calibration JSON (its rotation)")
+    parser.add_argument("--position-only", action="store_true", help="ignore orientation (no IMU, colour marker)")
+    parser.add_argument("--replay-log", type=pathlib.Path, help="--device replay: the session log to replay")
+    hardware = parser.add_argument_group("hardware (--device handheld|webcam)")
+    hardware.add_argument("--imu-port", help="the IMU's serial port, e.g. /dev/ttyUSB0")
+    hardware.add_argument("--pedal", help="the foot pedal's /dev/input/eventN (default: the clutch key)")
+    hardware.add_argument("--marker", choices=("color", "aruco"), default="color", help="handheld: the tip's marker")
+    hardware.add_argument("--camera", default="0", help="webcam: index or path")
+    hardware.add_argument("--intrinsics", help="webcam: camera intrinsics JSON")
+    return parser
+
+
+def newest_policy(root: pathlib.Path = pathlib.Path("checkpoints")) -> pathlib.Path | None:
+    """The most recently written policy folder under `root` (a run's policy/ or a policy folder), or None."""
+    if not root.is_dir():
+        return None
+    candidates = [p.parent for p in root.glob("**/policy.json") if not p.parent.name.startswith(".")]
+    return max(candidates, key=lambda p: (p / "policy.json").stat().st_mtime) if candidates else None
+
+
+def _make_device(args, model, mapping, clock):
+    """The named device (hardware modules imported only when named)."""
+    from teleop.devices.base import DeviceError
+
+    if args.device == "scripted":
+        from mjx_peg.scripted import SceneGeometry
+        from teleop.devices.scripted import ScriptedOperator
+
+        return ScriptedOperator(SceneGeometry.from_model(model), mapping, clock=clock)
+    if args.device == "replay":
+        from teleop.devices.replay import ReplayDevice
+
+        if args.replay_log is None:
+            raise _usage_error("--device replay needs --replay-log LOG")
+        return ReplayDevice(args.replay_log, clock=clock)
+    if args.device == "keyboard":
+        from teleop.devices.keyboard import KeyboardMouseDevice
+
+        if args.headless:
+            raise _usage_error("--device keyboard needs the viewer window (drop --headless)")
+        return KeyboardMouseDevice(clock=clock)
+    try:
+        if args.device == "handheld":
+            from teleop.devices.handheld import HandheldController
+
+            return HandheldController.realsense(marker=args.marker, imu_port=args.imu_port, pedal_path=args.pedal)
+        from teleop.devices.webcam import WebcamController
+
+        camera = int(args.camera) if str(args.camera).isdigit() else args.camera
+        return WebcamController.open_camera(
+            camera=camera, intrinsics=args.intrinsics, imu_port=args.imu_port, pedal_path=args.pedal
+        )
+    except ImportError as error:
+        raise _usage_error(f"--device {args.device}: needs a missing package ({error.name})") from None
+    except DeviceError as error:
+        raise _usage_error(str(error)) from None
+
+
+def run_main(argv: list[str]) -> int:
+    """The session command; returns the exit status."""
+    args = _parser().parse_args(argv)
+    from mjx_peg import scene as scene_lib
+    from mjx_peg.config import EnvConfig
+    from teleop.config import AutonomyConfig, MappingConfig, SessionConfig, TrialConfig
+    from teleop.devices.base import DeviceError
+    from teleop.runtime import Session, SimulatedClock, paper_protocol
+
+    if args.source == args.target and args.protocol is None:
+        raise _usage_error("--target: must differ from --source")
+    policy = None
+    if args.mode == "semi":
+        from train.checkpoint import load_policy
+
+        path = args.checkpoint or newest_policy()
+        if path is None:
+            raise _usage_error("--checkpoint: semi-autonomous mode needs a policy (none under checkpoints/)")
+        policy = load_policy(path)  # CheckpointError (a ValueError) names the path
+    elif args.checkpoint:
+        print("mjx-peg teleop: --mode manual ignores --checkpoint", file=sys.stderr)
+    frame = (1.0, 0.0, 0.0, 0.0)
+    if args.calibration is not None:
+        from teleop.calibration import CameraToScene
+
+        frame = tuple(float(v) for v in CameraToScene.from_json(args.calibration).rotation_wxyz)
+    hardware = args.device in ("handheld", "webcam")
+    position_only = args.position_only or (hardware and args.marker == "color" and args.imu_port is None)
+    mapping = MappingConfig(scale=args.scale, controller_to_world_wxyz=frame, track_orientation=not position_only)
+    autonomy = (
+        AutonomyConfig(require_orientation=not position_only)
+        if args.mode == "semi"
+        else AutonomyConfig(start_mode="manual", allow_auto=False, require_orientation=not position_only)
+    )
+    config = SessionConfig(mapping=mapping, autonomy=autonomy, seed=args.seed)
+    env_config = policy.env_config if policy is not None else EnvConfig()
+    model = scene_lib.load_scene(env_config.scene_file or scene_lib.asset_path(env_config.layout))
+    simulated = args.device in ("scripted", "replay")
+    clock = SimulatedClock() if simulated else time.monotonic
+    device = _make_device(args, model, mapping, clock)
+    if args.protocol is not None:
+        trials = paper_protocol(args.protocol, args.time_limit)
+    else:
+        trials = [TrialConfig(source_position=args.source, target_position=args.target, time_limit_s=args.time_limit)]
+    log_path = args.log or pathlib.Path("runs/teleop") / time.strftime("%Y%m%d-%H%M%S.jsonl")
+    hooks, recorder = [], None
+    if args.record is not None:
+        from teleop.video import VideoRecorder
+
+        try:
+            recorder = VideoRecorder(model, args.record)
+        except RuntimeError as error:
+            raise _usage_error(str(error)) from None
+        hooks.append(recorder)
+    observers = [device.observe] if hasattr(device, "observe") else []
+    try:
+        device.connect()
+    except DeviceError as error:
+        raise _usage_error(str(error)) from None
+    results = []
+    try:
+        with Session(
+            device, policy, config, clock=clock, log_path=log_path, observers=observers, hooks=hooks
+        ) as session:
+            for trial in trials:
+                if args.headless:
+                    result, _ = session.run_trial(trial, realtime=not simulated)
+                else:
+                    from teleop.viewer import run_viewer
+
+                    session.start_trial(trial)
+                    result = run_viewer(session, key_callback=getattr(device, "on_key", None))
+                results.append(result)
+                _print_result(result)
+                if result.reason == "stopped":
+                    break
+    finally:
+        device.close()
+        if recorder is not None:
+            recorder.close()
+    from teleop.session_log import read_log, summarize, trial_metrics
+
+    for mode, row in summarize(trial_metrics(read_log(log_path))).items():
+        print(
+            f"{mode}: {row['trials']} transfers, success {row['success_rate']:.0%}, "
+            f"mean M {row['M_mm']:.0f} mm, mean T {row['T_s']:.1f} s"
+        )
+    print(f"session log: {log_path}")
+    if recorder is not None:
+        print(f"video: {args.record} ({recorder.frames} frames)")
+    return 0 if all(r.success for r in results) else 1
+
+
+def _print_result(result) -> None:
+    source = "ring" if result.source is None else str(result.source)
+    outcome = f"T {result.T_s:.2f} s" if result.success else f"failed ({result.reason})"
+    print(
+        f"transfer {result.trial + 1}: {source} -> {result.target} ({result.mode}): {outcome}, "
+        f"M {result.M_mm:.0f} mm, {result.decisions} policy decisions"
+    )
+
+
+def main(argv: list[str]) -> int:
+    """`mjx-peg teleop ...`: dispatches to `bench`, `calibrate` or a session."""
+    if argv and argv[0] == "bench":
+        from teleop.bench import bench_main
+
+        return bench_main(argv[1:])
+    if argv and argv[0] == "calibrate":
+        from teleop.calibration import calibrate_main
+
+        return calibrate_main(argv[1:])
+    try:
+        return run_main(argv)
+    except SystemExit as exit_:  # argparse: it has printed its message
+        return int(exit_.code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
