@@ -137,8 +137,7 @@ def _frames(ids):
 
 
 def test_trainer_loss_with_a_rigged_network():
-    config = dataclasses.replace(PRESETS["tiny"], gamma=0.9, reward_scale=0.5, reward_clip=2.0, huber_delta=1.0)
-    assert config.mask_wall_switches
+    config = dataclasses.replace(PRESETS["tiny"], gamma=0.9, huber_delta=1.0)
     rigged = types.SimpleNamespace(config=config, network=TableNetwork())
     online = jnp.array(
         [
@@ -156,18 +155,17 @@ def test_trainer_loss_with_a_rigged_network():
     batch = Batch(
         obs=_frames([0, 1, 2, 3]),
         action=jnp.array([2, 1, 0, 2], jnp.int32),
-        reward=jnp.array([10.0, -1.0, 1.0, 50.0]),  # 10 is clipped to 2 before scaling
+        reward=jnp.array([1.0, -0.5, 1.0, 0.0]),  # the learner's rewards, as the rollout stored them
         terminated=jnp.array([False, True, False, False]),
-        wall_switch=jnp.array([False, False, False, True]),  # transition 3 learns a reward of 0
         next_obs=_frames([4, 5, 6, 7]),
         valid=jnp.array([True, True, False, True]),
     )
     loss, q_mean = Trainer._loss(rigged, {"q": online}, {"q": target}, batch)
     td = np.array(
         [
-            2.0 * 0.5 + 0.9 * 1.5 - 2.0,  # clipped, scaled reward; target's value of online argmax 1
-            -1.0 * 0.5 + 0.0 * -1.0 - 0.25,  # terminated: no bootstrap
-            0.0 + 0.9 * 0.25 - 0.5,  # wall switch: reward masked to 0, bootstrapped
+            1.0 + 0.9 * 1.5 - 2.0,  # the target's value of the online argmax 1
+            -0.5 + 0.0 * -1.0 - 0.25,  # terminated: no bootstrap
+            0.0 + 0.9 * 0.25 - 0.5,  # transition 2 is masked (a reset step)
         ]
     )
     np.testing.assert_allclose(loss, np.mean([huber(x, 1.0) for x in td]), rtol=1e-6)
@@ -182,28 +180,24 @@ def test_trainer_loss_with_a_rigged_network():
     np.testing.assert_allclose(grads[0]["q"], expected, rtol=1e-6, atol=1e-7)
     np.testing.assert_array_equal(grads[1]["q"], np.zeros((8, 3)))
 
-    unmasked = dataclasses.replace(config, mask_wall_switches=False)
-    loss_unmasked, _ = Trainer._loss(
-        types.SimpleNamespace(config=unmasked, network=TableNetwork()), {"q": online}, {"q": target}, batch
-    )
-    td_unmasked = np.array([td[0], td[1], 2.0 * 0.5 + 0.9 * 0.25 - 0.5])  # 50 clipped to 2, scaled
-    np.testing.assert_allclose(loss_unmasked, np.mean([huber(x, 1.0) for x in td_unmasked]), rtol=1e-6)
-
 
 # ---------------------------------------------------------------------------------------
 # The reward the learner sees
 # ---------------------------------------------------------------------------------------
-def _learn(reward, switch=False, **overrides):
-    options = dict(mask_wall_switches=True, clip=100.0, transform="paper", scale=1.0) | overrides
-    return np.asarray(learning_rewards(jnp.asarray(reward, jnp.float32), jnp.asarray(switch), **options))
+def _learn(reward, switch=False, distance_gain=0.0, angle_gain=0.0, terminated=False, **overrides):
+    options = dict(mask_wall_switches=True, reward_clip=100.0, reward_transform="paper", reward_scale=1.0)
+    config = dataclasses.replace(PRESETS["tiny"], **(options | overrides))
+    reward = jnp.asarray(reward, jnp.float32)
+    args = [jnp.broadcast_to(jnp.asarray(x), reward.shape) for x in (switch, distance_gain, angle_gain, terminated)]
+    return np.asarray(learning_rewards(config, reward, *args))
 
 
 def test_signed_sqrt_recovers_the_progress_of_eq_1():
     d_t = np.array([20.0, 15.0, 30.0, 12.0])
     d_next = np.array([14.0, 21.0, 22.0, 11.0])
     raw = paper_reward(d_t, d_next, np.zeros(4), np.zeros(4))
-    np.testing.assert_allclose(_learn(raw, transform="signed_sqrt"), d_t - d_next, rtol=1e-6)
-    np.testing.assert_allclose(_learn(raw, transform="paper"), raw, rtol=1e-6)
+    np.testing.assert_allclose(_learn(raw, reward_transform="signed_sqrt"), d_t - d_next, rtol=1e-6)
+    np.testing.assert_allclose(_learn(raw, reward_transform="paper"), raw, rtol=1e-6)
 
 
 def test_eq_1_pays_for_a_loop_and_signed_sqrt_does_not():
@@ -211,13 +205,40 @@ def test_eq_1_pays_for_a_loop_and_signed_sqrt_does_not():
     d = np.array([40.0, 46.0, 52.0, 58.0, 49.0, 40.0])
     raw = paper_reward(d[:-1], d[1:], np.zeros(5), np.zeros(5))
     assert raw.sum() == pytest.approx(-108 + 162)
-    assert _learn(raw, transform="signed_sqrt").sum() == pytest.approx(0.0, abs=1e-4)
+    assert _learn(raw, reward_transform="signed_sqrt").sum() == pytest.approx(0.0, abs=1e-4)
+
+
+def test_signed_sqrt_pays_for_a_loop_across_d_threshold_and_progress_does_not():
+    # Out of d_threshold while turning away from the wall (scored by distance), back in while
+    # turning towards it (scored by angle): Eq. 1 and its square root both pay for the loop.
+    d = np.array([8.0, 12.0, 8.0])
+    angle = np.array([30.0, 40.0, 30.0])
+    raw = paper_reward(d[:-1], d[1:], angle[:-1], angle[1:])
+    signed_sqrt = _learn(raw, reward_transform="signed_sqrt")
+    np.testing.assert_allclose(signed_sqrt, [-4.0, 10.0], rtol=1e-6)
+    progress = _learn(raw, distance_gain=d[:-1] - d[1:], angle_gain=angle[:-1] - angle[1:], reward_transform="progress")
+    np.testing.assert_allclose(progress, [-4.0 - 0.5 * 10.0, 4.0 + 0.5 * 10.0], rtol=1e-6)
+    assert progress.sum() == pytest.approx(0.0, abs=1e-5)
+
+
+def test_progress_is_the_potential_difference_plus_the_success_bonus():
+    out = _learn(
+        [50.0, -3.0],  # Eq. 1 plays no part
+        distance_gain=[2.0, -1.0],
+        angle_gain=[10.0, 0.0],
+        terminated=[True, False],
+        reward_transform="progress",
+        angle_weight=0.25,
+        success_bonus=7.0,
+        reward_scale=0.1,
+    )
+    np.testing.assert_allclose(out, [0.1 * (2.0 + 2.5 + 7.0), 0.1 * -1.0], rtol=1e-6)
 
 
 def test_wall_switches_are_masked_then_clipped_then_scaled():
-    out = _learn([4900.0, 4900.0, -50.0], switch=[True, False, False], scale=0.01)
+    out = _learn([4900.0, 4900.0, -50.0], switch=[True, False, False], reward_scale=0.01)
     np.testing.assert_allclose(out, [0.0, 1.0, -0.5], rtol=1e-6)
-    unmasked = _learn([4900.0], switch=[True], mask_wall_switches=False, clip=None)
+    unmasked = _learn([4900.0], switch=[True], mask_wall_switches=False, reward_clip=None)
     np.testing.assert_allclose(unmasked, [4900.0])
     with pytest.raises(ValueError, match="reward_transform"):
-        _learn([1.0], transform="cube")
+        dataclasses.replace(PRESETS["tiny"], reward_transform="cube")

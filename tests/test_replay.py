@@ -85,8 +85,8 @@ def test_bytes_per_transition_is_what_the_buffer_stores():
     items = replay.init().items
     stored = sum(leaf.nbytes for leaf in jax.tree.leaves(items))
     assert replay.bytes_per_transition() == stored // replay.capacity
-    # frame, then step_count, action, reward (4 B each) and terminated, is_reset, wall_switch (1 B each)
-    assert replay.bytes_per_transition() == 64 * 64 + 3 * 4 + 3 * 1
+    # frame, then step_count, action, reward (4 B each) and terminated, is_reset (1 B each)
+    assert replay.bytes_per_transition() == 64 * 64 + 3 * 4 + 2 * 1
     assert items.frame.dtype == jnp.uint8
 
 
@@ -108,7 +108,6 @@ def _drive(replay, jitted, num_steps, seed):
             reward=jnp.asarray(reward),
             terminated=jnp.asarray(terminated),
             is_reset=jnp.asarray(done),
-            wall_switch=jnp.asarray(rng.random(NUM_ENVS) < 0.3),
         )
         state = add(state, item)
         history.append(dict(obs=obs, done=done, action=actions, reward=reward, terminated=terminated, item=item))
@@ -149,7 +148,6 @@ def test_sampled_stacks_are_the_env_observations(replay, jitted, num_steps):
         assert batch.action[i] == step["action"][e]
         assert batch.reward[i] == step["reward"][e]
         assert batch.terminated[i] == step["terminated"][e]
-        assert batch.wall_switch[i] == bool(step["item"].wall_switch[e])
         assert batch.valid[i] == (not step["done"][e])  # a reset step is no transition
     assert seen == allowed  # uniform over 600 draws: every stored transition comes up
 

@@ -179,10 +179,7 @@ LEARNING_CONFIG = TrainConfig(
     learning_rate=5e-4,
     target_period=200,
     epsilon_decay_steps=6000,
-    # Eq. 1 pays (d_t - d_t+1)|d_t - d_t+1|: small steps away and big steps back earn reward
-    # on a closed loop, which far-sighted policies learn to prefer to finishing. A shorter
-    # horizon makes heading straight for the goal optimal.
-    gamma=0.8,
+    angle_weight=0.0,  # the angle plays no part in this task's success
     eval_every=8,
     eval_envs=128,
     checkpoint_every=24,

@@ -91,26 +91,15 @@ def eval_main(argv: list[str]) -> int:
     """`mjx-peg eval CHECKPOINT [--episodes N] [--seed S]`: prints the evaluation table."""
 
     from train.checkpoint import load_policy
-    from train.logs import eval_summary, format_eval_table
-    from train.loop import Trainer, random_policy_success
+    from train.evaluate import evaluate_policy
+    from train.logs import format_eval_table
 
     command = tyro.cli(EvalCommand, args=argv, prog="mjx-peg eval")
     if command.episodes <= 0:
         raise ValueError("--episodes: must be positive")
     policy = load_policy(command.checkpoint)
-    config = TrainConfig(
-        env=policy.env_config,
-        network=policy.network_config,
-        num_envs=1,
-        buffer_size=64,
-        batch_size=1,
-        learning_starts=0,
-    )
-    trainer = Trainer(config, devices=[__import__("jax").local_devices()[0]])
-    result = trainer.evaluate(policy.params, seed=command.seed, num_episodes=command.episodes)
-    summary = eval_summary(result, policy.env_config.start_positions)
+    evaluation = evaluate_policy(policy, episodes=command.episodes, seed=command.seed)
     print(f"checkpoint {command.checkpoint}: {command.episodes} fresh episodes (seed {command.seed})")
-    print(format_eval_table(summary))
-    baseline = random_policy_success(trainer, command.seed, command.episodes)
-    print(f"random policy success rate: {baseline:.1%}")
+    print(format_eval_table(evaluation.summary))
+    print(f"random policy success rate: {evaluation.random_success:.1%}")
     return 0

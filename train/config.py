@@ -66,20 +66,27 @@ class TrainConfig:
     """Gradients are clipped to this global norm."""
     gamma: float = 0.95
     """Discount factor (the paper's 0.95)."""
-    reward_scale: float = 0.01
-    """Rewards (mm^2 or deg^2, Eq. 1) are multiplied by this before learning."""
+    reward_transform: str = "progress"
+    """How the learner's reward comes from the env's step (`train.losses.learning_rewards`):
+    "progress": -(d + angle_weight * dtheta) as a potential, plus success_bonus at the goal;
+    "paper": Eq. 1 as it is (use a reward_scale near 0.01); "signed_sqrt": sign(r) sqrt(|r|) of
+    Eq. 1, its progress in mm or degrees. Eq. 1 pays for some closed loops of moves (see
+    `learning_rewards`); "progress" pays for none. The env's reward and the logged returns stay Eq. 1."""
+    reward_scale: float = 0.1
+    """The learner's reward is multiplied by this."""
+    angle_weight: float = 0.5
+    """mm of d worth one degree of dtheta in the "progress" potential."""
+    success_bonus: float = 10.0
+    """Reward (mm, before scaling) of the step that reaches the goal, with "progress"."""
     mask_wall_switches: bool = True
-    """Learn a reward of 0 where Eq. 1's angle term compares errors about two different walls
-    (the closest wall changed within d_threshold): such rewards measure no progress, and a
-    policy that hops across the boundary between walls can farm them."""
-    reward_transform: str = "paper"
-    """"paper": learn from Eq. 1 as it is; "signed_sqrt": from sign(r) sqrt(|r|), the progress
-    in mm or degrees, which no loop of moves can farm (use a reward_scale near 0.1 with it)."""
+    """With "paper" and "signed_sqrt": learn a reward of 0 where Eq. 1's angle term compares
+    errors about two different walls (the closest wall changed within d_threshold): such
+    rewards measure no progress, and a policy that hops between walls can farm them."""
     reward_clip: float | None = 100.0
-    """Raw rewards are clipped to [-reward_clip, reward_clip] before scaling (None: no clip).
-    Eq. 1 jumps where the closest side changes (the angle error can jump by up to 90 degrees:
-    a reward of up to 8100); 100 is the most a continuous step can earn, (10 mm)^2 or
-    (10 deg)^2, so only those jumps are clipped."""
+    """With "paper" and "signed_sqrt": Eq. 1's rewards are clipped to [-reward_clip, reward_clip]
+    before scaling (None: no clip). Eq. 1 jumps where the closest side changes (the angle error
+    can jump by up to 90 degrees: a reward of up to 8100); 100 is the most a continuous step
+    can earn, (10 mm)^2 or (10 deg)^2, so only those jumps are clipped."""
     target_update: str = "hard"
     """"hard": copy the online network every `target_period` gradient steps; "polyak"."""
     target_period: int = 500
@@ -118,8 +125,12 @@ class TrainConfig:
         _require(self.reward_scale > 0, "reward_scale", "must be positive")
         _require(self.reward_clip is None or self.reward_clip > 0, "reward_clip", "must be positive or None")
         _require(
-            self.reward_transform in ("paper", "signed_sqrt"), "reward_transform", "must be 'paper' or 'signed_sqrt'"
+            self.reward_transform in ("progress", "paper", "signed_sqrt"),
+            "reward_transform",
+            "must be 'progress', 'paper' or 'signed_sqrt'",
         )
+        _require(self.angle_weight >= 0, "angle_weight", "must be non-negative")
+        _require(self.success_bonus >= 0, "success_bonus", "must be non-negative")
         _require(self.target_update in ("hard", "polyak"), "target_update", "must be 'hard' or 'polyak'")
         _require(0.0 < self.polyak_tau <= 1.0, "polyak_tau", "must be in (0, 1]")
         _require(self.huber_delta > 0, "huber_delta", "must be positive")
@@ -169,7 +180,7 @@ PRESETS: dict[str, TrainConfig] = {
     "gpu": TrainConfig(
         num_envs=2048,
         rollout_steps=8,
-        total_env_steps=5_000_000,
+        total_env_steps=6_000_000,
         replay_ratio=1 / 64,
         buffer_size=1_000_000,
         learning_starts=50_000,
@@ -180,7 +191,7 @@ PRESETS: dict[str, TrainConfig] = {
         eval_every=10,
         eval_envs=1024,
         checkpoint_every=50,
-        stop_at_success=0.97,
+        stop_at_success=0.98,
     ),
     # A few seconds: for tests and smoke runs.
     "tiny": TrainConfig(

@@ -157,15 +157,24 @@ class Trainer:
         explore = jax.random.uniform(k_explore, (num_envs,)) < epsilon
         actions = jnp.where(explore, random_actions, jnp.argmax(q, axis=-1)).astype(jnp.int32)
         next_state = jax.vmap(self.env._step)(state, actions)
+        wall_switch = (next_state.grasp_side != state.grasp_side) & (
+            next_state.distance_mm <= self.config.env.d_threshold_mm
+        )
+        reward = learning_rewards(
+            self.config,
+            next_state.reward,
+            wall_switch,
+            state.distance_mm - next_state.distance_mm,
+            state.angle_error_deg - next_state.angle_error_deg,
+            next_state.terminated,
+        )
         item = Item(
             frame=state.obs[..., -1],
             step_count=state.step_count,
             action=actions,
-            reward=next_state.reward,
+            reward=reward,
             terminated=next_state.terminated,
             is_reset=state.done,
-            wall_switch=(next_state.grasp_side != state.grasp_side)
-            & (next_state.distance_mm <= self.config.env.d_threshold_mm),
         )
         replay = self.replay.add(replay, item)
         episode_return = jnp.where(state.done, 0.0, episode_return) + next_state.reward
@@ -185,18 +194,10 @@ class Trainer:
         q_next_online = jax.lax.stop_gradient(self.network.apply(params, batch.next_obs))
         q_next_target = self.network.apply(target_params, batch.next_obs)
         discount = cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32))
-        reward = learning_rewards(
-            batch.reward,
-            batch.wall_switch,
-            mask_wall_switches=cfg.mask_wall_switches,
-            clip=cfg.reward_clip,
-            transform=cfg.reward_transform,
-            scale=cfg.reward_scale,
-        )
         loss, _ = ddqn_loss(
             q,
             batch.action,
-            reward,
+            batch.reward,
             discount,
             q_next_online,
             q_next_target,

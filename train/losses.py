@@ -48,22 +48,39 @@ def ddqn_loss(q, actions, rewards, discounts, q_next_online, q_next_target, weig
     return loss, td
 
 
-def learning_rewards(reward, wall_switch, *, mask_wall_switches: bool, clip, transform: str, scale: float):
-    """The reward the learner sees: Eq. 1's reward after the trainer's processing.
+def learning_rewards(config, eq1_reward, wall_switch, distance_gain_mm, angle_gain_deg, terminated):
+    """The reward the learner sees for a step, from what the environment reports.
 
-    In order: rewards across a change of grasp wall are zeroed (if `mask_wall_switches`),
-    clipped to [-clip, clip] in Eq. 1's units (if `clip`), transformed, and scaled.
-    `transform="signed_sqrt"` inverts Eq. 1's signed square, sign(r) sqrt(|r|), which gives back
-    the progress d_t - d_t+1 (or the angle's): a difference of potentials, so no closed loop of
-    moves earns a positive undiscounted return, while Eq. 1 itself pays for some (three 6 mm
-    steps away and two 9 mm steps back earn -108 + 162).
+    `config` is the TrainConfig (its `reward_*` fields, `mask_wall_switches`, `angle_weight`
+    and `success_bonus`); the other arguments are per-step arrays: Eq. 1's reward, whether the
+    grasp wall changed within d_threshold, d_t - d_t+1 (mm), dtheta_t - dtheta_t+1 (degrees),
+    and whether the step reached the goal.
+
+    - "paper": Eq. 1, with rewards across a change of grasp wall zeroed (if
+      `mask_wall_switches`) and clipped to [-reward_clip, reward_clip] (if set).
+    - "signed_sqrt": the same, then sign(r) sqrt(|r|), which gives back the progress in mm or
+      degrees (three 6 mm steps away and two 9 mm steps back earn -108 + 162 under Eq. 1,
+      0 here). Its regime still depends on d_t+1, so a loop still pays: out of d_threshold
+      (8 to 12 mm) while turning away from the wall (30 to 40 degrees), then back, earns -4 + 10.
+    - "progress": a difference of one potential, Phi(s) = -(d + angle_weight * dtheta), plus
+      `success_bonus` on the step that reaches the goal. No closed loop of moves earns an
+      undiscounted return, wall changes included (Phi jumps there, and jumps back), and the goal
+      is worth more than any hovering near it. Neither masked nor clipped.
+
+    The result is multiplied by `reward_scale`.
     """
-    if mask_wall_switches:
-        reward = jnp.where(wall_switch, 0.0, reward)
-    if clip is not None:
-        reward = jnp.clip(reward, -clip, clip)
-    if transform == "signed_sqrt":
-        reward = jnp.sign(reward) * jnp.sqrt(jnp.abs(reward))
-    elif transform != "paper":
+    transform = config.reward_transform
+    if transform == "progress":
+        reward = distance_gain_mm + config.angle_weight * angle_gain_deg
+        reward = reward + config.success_bonus * terminated.astype(reward.dtype)
+    elif transform in ("paper", "signed_sqrt"):
+        reward = eq1_reward
+        if config.mask_wall_switches:
+            reward = jnp.where(wall_switch, 0.0, reward)
+        if config.reward_clip is not None:
+            reward = jnp.clip(reward, -config.reward_clip, config.reward_clip)
+        if transform == "signed_sqrt":
+            reward = jnp.sign(reward) * jnp.sqrt(jnp.abs(reward))
+    else:
         raise ValueError(f"reward_transform: unknown transform {transform!r}")
-    return reward * scale
+    return reward * config.reward_scale

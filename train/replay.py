@@ -27,10 +27,9 @@ class Item:
     frame: jax.Array  # (H, W) uint8, the newest frame of the observation s
     step_count: jax.Array  # int32, steps of the episode before s
     action: jax.Array  # int32
-    reward: jax.Array  # float32, reward of the step from s
+    reward: jax.Array  # float32, the learner's reward of the step from s (train.losses.learning_rewards)
     terminated: jax.Array  # bool, the step from s ended the episode at the goal
     is_reset: jax.Array  # bool, s was a finished episode's state: the action only reset it
-    wall_switch: jax.Array  # bool, the step changed the wall the angle term refers to
 
 
 @struct.dataclass
@@ -48,7 +47,6 @@ class Batch:
     action: jax.Array  # (B,)
     reward: jax.Array  # (B,)
     terminated: jax.Array  # (B,)
-    wall_switch: jax.Array  # (B,)
     next_obs: jax.Array  # (B, H, W, stack) uint8
     valid: jax.Array  # (B,) bool: a real transition (not a reset step)
 
@@ -73,7 +71,7 @@ class FrameReplay:
     def bytes_per_transition(self) -> int:
         """Device bytes stored per transition."""
         h, w = self.frame_shape
-        return h * w + 4 + 4 + 4 + 1 + 1 + 1
+        return h * w + 4 + 4 + 4 + 1 + 1
 
     def init(self) -> ReplayState:
         shape = (self.steps_per_env, self.num_envs)
@@ -84,7 +82,6 @@ class FrameReplay:
             reward=jnp.zeros(shape, jnp.float32),
             terminated=jnp.zeros(shape, bool),
             is_reset=jnp.ones(shape, bool),
-            wall_switch=jnp.zeros(shape, bool),
         )
         return ReplayState(items=items, write_index=jnp.zeros((), jnp.int32), count=jnp.zeros((), jnp.int32))
 
@@ -124,7 +121,6 @@ class FrameReplay:
             action=window.action[:, last],
             reward=window.reward[:, last],
             terminated=window.terminated[:, last],
-            wall_switch=window.wall_switch[:, last],
             next_obs=stack_at(k),
             valid=~window.is_reset[:, last] & (state.count >= self.window),
         )

@@ -1,0 +1,122 @@
+"""Evaluating a trained policy without its training run: success tables, final frames, curves.
+
+What `mjx-peg eval` prints and what `notebooks/evaluate_checkpoint.ipynb` draws, as functions
+of a `train.checkpoint.Policy` (or a run folder's logs), on whatever device JAX has.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import pathlib
+
+import jax
+import numpy as np
+
+from mjx_peg.renderer import geom_poses
+from train.checkpoint import Policy
+from train.config import TrainConfig
+from train.logs import eval_summary
+from train.loop import Trainer, random_policy_success
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """A greedy evaluation of a policy and the random policy's success on the same starts."""
+
+    summary: dict
+    """`train.logs.eval_summary`: overall and per start position."""
+    random_success: float
+    """Success rate of the uniformly random policy, same number of episodes and seed."""
+    episodes: int
+    seed: int
+
+
+def evaluation_trainer(policy: Policy, **env_overrides) -> Trainer:
+    """A one-device Trainer for the policy's env and network (only its evaluation is used)."""
+    env = dataclasses.replace(policy.env_config, **env_overrides) if env_overrides else policy.env_config
+    config = TrainConfig(
+        env=env, network=policy.network_config, num_envs=1, buffer_size=64, batch_size=1, learning_starts=0
+    )
+    return Trainer(config, devices=[jax.local_devices()[0]])
+
+
+def evaluate_policy(policy: Policy, episodes: int = 256, seed: int = 12345) -> Evaluation:
+    """The greedy policy on `episodes` fresh episodes (all start positions, random yaws)."""
+    if episodes <= 0:
+        raise ValueError(f"episodes: must be positive, got {episodes}")
+    trainer = evaluation_trainer(policy)
+    result = trainer.evaluate(policy.params, seed=seed, num_episodes=episodes)
+    summary = eval_summary(result, policy.env_config.start_positions)
+    baseline = random_policy_success(trainer, seed, episodes)
+    return Evaluation(summary=summary, random_success=baseline, episodes=episodes, seed=seed)
+
+
+@dataclasses.dataclass(frozen=True)
+class FinalFrame:
+    """The last state of one greedy episode from one start position."""
+
+    position: int
+    success: bool
+    steps: int
+    distance_mm: float
+    angle_error_deg: float
+    camera_frame: np.ndarray
+    """(height, width) uint8: the whole endoscope frame, one ray per pixel."""
+    observation: np.ndarray
+    """(image_size, image_size, frame_stack) uint8: what the policy saw last."""
+
+
+def final_frames(policy: Policy, seed: int = 0, positions: tuple[int, ...] | None = None) -> list[FinalFrame]:
+    """One greedy episode per start position (the paper's Fig. 1 c), each run to its end."""
+    positions = positions or policy.env_config.start_positions
+    frames = []
+    for position in positions:
+        env = evaluation_trainer(policy, start_positions=(position,)).env
+        step = jax.jit(lambda state, env=env: env._step(state, policy.act(state.obs[None])[0].astype(np.int32)))
+        state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
+        while not bool(state.done):
+            state = step(state)
+        frames.append(
+            FinalFrame(
+                position=int(state.position),
+                success=bool(state.terminated),
+                steps=int(state.step_count),
+                distance_mm=float(state.distance_mm),
+                angle_error_deg=float(state.angle_error_deg),
+                camera_frame=np.asarray(env.renderer.full_frame(*geom_poses(state.data))),
+                observation=np.asarray(state.obs),
+            )
+        )
+    return frames
+
+
+def read_episodes(run_dir: str | pathlib.Path) -> dict[str, np.ndarray]:
+    """A run's `episodes.csv` as columns (episode, return, length, success, position, ...)."""
+    path = pathlib.Path(run_dir) / "episodes.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"run {run_dir}: no episodes.csv")
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{path}: no episodes")
+    return {name: np.array([float(row[name]) for row in rows]) for name in rows[0]}
+
+
+def read_evaluations(run_dir: str | pathlib.Path) -> list[dict]:
+    """A run's `eval.jsonl`, one dict per evaluation."""
+    path = pathlib.Path(run_dir) / "eval.jsonl"
+    if not path.is_file():
+        raise FileNotFoundError(f"run {run_dir}: no eval.jsonl")
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def moving_average(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean over `window` values (shorter at the start), as long as `values`."""
+    if window <= 0:
+        raise ValueError(f"window: must be positive, got {window}")
+    values = np.asarray(values, dtype=np.float64)
+    sums = np.cumsum(np.concatenate([[0.0], values]))
+    counts = np.minimum(np.arange(1, len(values) + 1), window)
+    return (sums[1:] - sums[np.arange(1, len(values) + 1) - counts]) / counts
