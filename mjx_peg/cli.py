@@ -4,6 +4,8 @@
     mjx-peg eval CHECKPOINT          evaluate a checkpoint's greedy policy
     mjx-peg bench env|train          benchmarks
     mjx-peg scene --write            regenerate the shipped scene files
+    mjx-peg teleop [OPTIONS]         interactive semi-autonomous session (see `mjx-peg teleop --help`)
+    mjx-peg study run|report         the user study
 
 Every subcommand exits with status 2 and a one-line message on bad input.
 """
@@ -77,4 +79,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as `python -m mjx_peg.cli`, this file is `__main__`, and its UsageError is not the one
+    # the subcommands import from `mjx_peg.cli`: dispatch through the imported module.
+    from mjx_peg import cli as _cli
+
+    sys.exit(_cli.main())

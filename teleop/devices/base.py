@@ -64,14 +64,14 @@ class Device(abc.ABC):
 
     name: str = "device"
 
-    def connect(self) -> None:
+    def connect(self) -> None:  # noqa: B027 (optional hook: most devices have nothing to open)
         """Opens the hardware (or file); raises DeviceError naming what is missing."""
 
     @abc.abstractmethod
     def latest(self) -> ControllerSample | None:
         """The newest sample, or None before the first one."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 (optional hook)
         """Releases the hardware and stops any reader thread; safe to call twice."""
 
     def __enter__(self) -> Device:
