@@ -8,18 +8,20 @@ Every env here has the default task's static config (64x64 frames) except the be
 import dataclasses
 import warnings
 
-import gymnasium
 import jax
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
-import mjx_peg.gym_env
 from mjx_peg import EnvConfig
 from mjx_peg.mujoco_env import MujocoPegTransferEnv
 
+gymnasium = pytest.importorskip("gymnasium")  # the `gym` extra
 torch = pytest.importorskip("torch")
 sb3 = pytest.importorskip("stable_baselines3")
+
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import mjx_peg.gym_env  # noqa: E402
 
 
 @pytest.fixture(scope="module")
