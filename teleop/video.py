@@ -10,6 +10,7 @@ at a fixed frame rate of session time.
 from __future__ import annotations
 
 import pathlib
+from collections.abc import Callable, Sequence
 
 import cv2
 import mujoco
@@ -78,6 +79,9 @@ class VideoRecorder:
         fps: frames per second of session time.
         width, height: frame size (at most the model's offscreen buffer, 640x480 here).
         camera: a camera name; None: a free camera looking at the board from the front.
+        overlays: more drawings, each called as `overlay(scene, session)` after the markers
+            (e.g. `teleop.study.feedback.GraspPoseOverlay`); one with a `text(session)` method
+            also gets its line of text drawn under the title.
     """
 
     def __init__(
@@ -88,12 +92,14 @@ class VideoRecorder:
         width: int = 640,
         height: int = 480,
         camera: str | None = None,
+        overlays: Sequence[Callable] = (),
     ):
         if fps <= 0:
             raise ValueError("fps: must be positive")
         self.path = pathlib.Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.fps = fps
+        self.overlays = list(overlays)
         try:
             self._renderer = mujoco.Renderer(model, height, width)
         except Exception as error:  # no GL context (set MUJOCO_GL=egl), or a frame too large
@@ -119,12 +125,16 @@ class VideoRecorder:
         self._next_t = session.time_s + 1.0 / self.fps
         self._renderer.update_scene(session.data, self._camera)
         add_markers(self._renderer.scene, session)
+        for overlay in self.overlays:
+            overlay(self._renderer.scene, session)
         rgb = self._renderer.render()
         frame = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
         title, details = status_text(session, info)
         colour = _MODE_COLOURS.get(str(info.mode), (255, 255, 255))
         cv2.putText(frame, title, (12, 34), cv2.FONT_HERSHEY_SIMPLEX, 1.0, colour, 2, cv2.LINE_AA)
         cv2.putText(frame, details, (12, frame.shape[0] - 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
+        for k, text in enumerate(t for t in (getattr(o, "text", lambda _: "")(session) for o in self.overlays) if t):
+            cv2.putText(frame, text, (12, 60 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (80, 255, 80), 1, cv2.LINE_AA)
         self._writer.write(frame)
         self.frames += 1
 

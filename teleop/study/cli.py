@@ -1,0 +1,337 @@
+"""`mjx-peg study`: run the user study with a person, simulate it, report it.
+
+    mjx-peg study run --participant ID --condition manual|semi [--feedback on|off]
+                      [--device handheld|webcam|keyboard|scripted|simulated] [--study-dir DIR]
+                      [--repeats 9] [--checkpoint PATH] [--headless] [--record out.mp4] ...
+    mjx-peg study simulate --participants N --study-dir DIR [--repeats 9] [--feedback on|off|both]
+    mjx-peg study report STUDY_DIR [--plot fig2b.png] [--json report.json]
+
+`run` guides one participant through the protocol (1 to 2, reset to region A, 2 to 3, reset,
+3 to 1; `--repeats` times) in the interactive runtime, with each leg's instruction printed and
+shown in the viewer; `simulate` runs simulated participants (`teleop.study.operator_model`)
+headless; `report` prints Table 1 and saves Fig. 2(b). Results go to
+STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten. Bad input: exit status 2 with a
+one-line message naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+DEFAULT_CHECKPOINT = pathlib.Path("checkpoints/ddqn-gpu")
+"""The trained policy the study uses unless `--checkpoint` names another."""
+DEFAULT_STUDY_DIR = pathlib.Path("runs/study")
+HARDWARE = ("handheld", "webcam", "keyboard")
+SIMULATED_DEVICES = ("scripted", "simulated")
+
+
+def _usage_error(message: str):
+    from mjx_peg.cli import UsageError
+
+    return UsageError(message)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises a one-line UsageError instead of printing usage and exiting."""
+
+    def error(self, message: str):
+        raise _usage_error(f"{self.prog.removeprefix('mjx-peg study ')}: {message}")
+
+
+def _load_policy(checkpoint: str | None):
+    """The policy to use: `--checkpoint`, else checkpoints/ddqn-gpu, else the newest under checkpoints/."""
+    from teleop.cli import newest_policy
+    from train.checkpoint import load_policy
+
+    if checkpoint is not None:
+        path = pathlib.Path(checkpoint)
+    elif DEFAULT_CHECKPOINT.exists():
+        path = DEFAULT_CHECKPOINT
+    else:
+        path = newest_policy()
+    if path is None:
+        raise _usage_error("--checkpoint: the semi-autonomous condition needs a policy (none under checkpoints/)")
+    if not path.exists():
+        raise FileNotFoundError(f"--checkpoint {path}: no such file or folder")
+    return load_policy(path), path  # CheckpointError (a ValueError) names the path
+
+
+# ---------------------------------------------------------------------------------------
+# study run
+# ---------------------------------------------------------------------------------------
+def _run_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mjx-peg study run", description="One participant, one condition, the whole protocol.")
+    parser.add_argument("--participant", required=True, help="the participant's ID (letters, digits, _ - .)")
+    parser.add_argument("--condition", required=True, choices=("manual", "semi"), help="manual or semi-autonomous")
+    parser.add_argument("--feedback", choices=("on", "off"), default="off", help="semi: grasp pose shown at handover")
+    parser.add_argument("--device", choices=HARDWARE + SIMULATED_DEVICES, default="handheld", help="the input device")
+    parser.add_argument("--study-dir", type=pathlib.Path, default=DEFAULT_STUDY_DIR, help="the study folder")
+    parser.add_argument("--repeats", type=int, default=9, help="times the procedure is repeated (the paper: 9)")
+    parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
+    parser.add_argument("--headless", action="store_true", help="no window (simulated devices on simulated time)")
+    parser.add_argument("--record", type=pathlib.Path, help="also write a video of the session (.mp4)")
+    parser.add_argument("--time-limit", type=float, default=180.0, help="seconds per leg before it fails")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the ring's yaw and the tool's start")
+    parser.add_argument("--scale", type=float, default=0.5, help="motion scaling: tool mm per controller mm")
+    parser.add_argument("--calibration", type=pathlib.Path, help="camera-to-scene calibration JSON (its rotation)")
+    parser.add_argument("--position-only", action="store_true", help="ignore orientation (no IMU, colour marker)")
+    hardware = parser.add_argument_group("hardware (--device handheld|webcam)")
+    hardware.add_argument("--imu-port", help="the IMU's serial port, e.g. /dev/ttyUSB0")
+    hardware.add_argument("--pedal", help="the foot pedal's /dev/input/eventN (default: the clutch key)")
+    hardware.add_argument("--marker", choices=("color", "aruco"), default="color", help="handheld: the tip's marker")
+    hardware.add_argument("--camera", default="0", help="webcam: index or path")
+    hardware.add_argument("--intrinsics", help="webcam: camera intrinsics JSON")
+    return parser
+
+
+def instruction(leg, legs_total: int, mode: str, reseat_reason: str | None) -> str:
+    """What the participant is told before a leg."""
+    procedures = legs_total // 3
+    text = (
+        f"procedure {leg.procedure + 1}/{procedures}, transfer {leg.index + 1}/3: grasp the ring on position "
+        f"{leg.source} and place it on position {leg.target}"
+    )
+    if mode == "semi":
+        text += "; the policy approaches first: take over by moving the controller when it stops"
+    if reseat_reason == "previous leg failed":
+        text += " (the ring was put back on its start peg)"
+    return text
+
+
+def run_main(argv: list[str]) -> int:
+    """`mjx-peg study run`: guides one participant through the protocol; returns the exit status."""
+    args = _run_parser().parse_args(argv)
+    from mjx_peg import scene as scene_lib
+    from mjx_peg.config import EnvConfig
+    from teleop.config import AutonomyConfig, MappingConfig
+    from teleop.devices.base import DeviceError
+    from teleop.runtime import SimulatedClock
+    from teleop.study import results as results_lib
+    from teleop.study.feedback import GraspPoseOverlay
+    from teleop.study.protocol import protocol_legs
+    from teleop.study.runner import run_study_session, session_config
+
+    results_lib.check_participant_id(args.participant)
+    condition = results_lib.condition_name(args.condition, args.feedback == "on")
+    protocol_legs(args.repeats)
+    if args.time_limit <= 0:
+        raise _usage_error("--time-limit: must be positive")
+    if args.device == "keyboard" and args.headless:
+        raise _usage_error("--device keyboard needs the viewer window (drop --headless)")
+    simulated = args.device in SIMULATED_DEVICES
+    results_lib.open_study(args.study_dir, simulated)  # refuses a study of the other kind before anything runs
+    policy, policy_path = _load_policy(args.checkpoint) if args.condition == "semi" else (None, None)
+
+    frame = (1.0, 0.0, 0.0, 0.0)
+    if args.calibration is not None:
+        from teleop.calibration import CameraToScene
+
+        frame = tuple(float(v) for v in CameraToScene.from_json(args.calibration).rotation_wxyz)
+    position_only = args.position_only or (
+        args.device in ("handheld", "webcam") and args.marker == "color" and args.imu_port is None
+    )
+    mapping = MappingConfig(scale=args.scale, controller_to_world_wxyz=frame, track_orientation=not position_only)
+    env = policy.env_config if policy is not None else EnvConfig()
+    if args.condition == "manual":
+        autonomy = AutonomyConfig(start_mode="manual", allow_auto=False, require_orientation=not position_only)
+    else:
+        autonomy = AutonomyConfig(require_orientation=not position_only)
+    config = session_config(args.condition, args.seed, env, mapping=mapping, autonomy=autonomy)
+    model = scene_lib.load_scene(env.scene_file or scene_lib.asset_path(env.layout))
+    clock = SimulatedClock() if simulated else time.monotonic
+    device, extra = _make_device(args, model, mapping, clock, condition)
+    overlays = [GraspPoseOverlay()] if condition == "semi-feedback" else []
+    hooks, recorder = [], None
+    if args.record is not None:
+        from teleop.video import VideoRecorder
+
+        try:
+            recorder = VideoRecorder(model, args.record, overlays=overlays)
+        except RuntimeError as error:
+            raise _usage_error(str(error)) from None
+        hooks.append(recorder)
+    legs_total = 3 * args.repeats
+    current = {"text": ""}
+
+    def on_leg_start(leg, trial, reason):
+        current["text"] = instruction(leg, legs_total, args.condition, reason)
+        print(current["text"], flush=True)
+
+    def on_leg_end(result):
+        outcome = f"T {result.T_s:.1f} s" if result.success else f"failed ({result.reason})"
+        print(f"  -> {outcome}, M {result.M_mm:.0f} mm", flush=True)
+
+    run_leg = None
+    if not args.headless:
+        from teleop.viewer import run_viewer
+
+        def run_leg(session):
+            return run_viewer(
+                session, key_callback=getattr(device, "on_key", None), overlays=overlays, instructions=current["text"]
+            )
+
+    try:
+        device.connect()
+    except DeviceError as error:
+        raise _usage_error(str(error)) from None
+    label = "SIMULATED " if simulated else ""
+    print(f"{label}study {args.study_dir}: participant {args.participant}, {condition}, {legs_total} transfers")
+    try:
+        folder, payload = run_study_session(
+            args.study_dir,
+            args.participant,
+            condition,
+            device,
+            policy=policy,
+            policy_path=policy_path,
+            simulated=simulated,
+            repeats=args.repeats,
+            time_limit_s=args.time_limit,
+            seed=args.seed,
+            config=config,
+            clock=clock,
+            observers=[device.observe] if hasattr(device, "observe") else [],
+            hooks=hooks,
+            run_leg=run_leg,
+            on_leg_start=on_leg_start,
+            on_leg_end=on_leg_end,
+            realtime=args.headless and not simulated,
+            extra=extra,
+        )
+    finally:
+        device.close()
+        if recorder is not None:
+            recorder.close()
+    s = payload["summary"]
+    t_mean = "n/a" if s["T_s_mean"] is None else f"{s['T_s_mean']:.1f} s"
+    print(
+        f"{label}{condition}: {s['procedures_complete']}/{s['procedures']} procedures complete, "
+        f"mean M {s['M_mm_mean']:.0f} mm, mean T {t_mean} per procedure; {s['legs_failed']} legs failed"
+    )
+    print(f"results: {folder / 'results.json'}\nsession log: {folder / 'session.jsonl'}")
+    if recorder is not None:
+        print(f"video: {args.record} ({recorder.frames} frames)")
+    return 0
+
+
+def _make_device(args, model, mapping, clock, condition):
+    """The named device, and a function giving its extra results fields (the simulated participant's model)."""
+    if args.device == "simulated":
+        import dataclasses
+
+        import numpy as np
+
+        from mjx_peg.scripted import SceneGeometry
+        from teleop.study.operator_model import SimulatedParticipant, draw_participant
+
+        params = draw_participant(np.random.default_rng([args.seed, 1]))
+        device = SimulatedParticipant(
+            SceneGeometry.from_model(model), params, mapping, feedback=condition == "semi-feedback", clock=clock
+        )
+        return device, lambda: {"operator": {"params": dataclasses.asdict(params), "feedback": device.feedback}}
+    from teleop.cli import _make_device as make_teleop_device
+
+    args.replay_log = None
+    return make_teleop_device(args, model, mapping, clock), None
+
+
+# ---------------------------------------------------------------------------------------
+# study simulate
+# ---------------------------------------------------------------------------------------
+def _simulate_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mjx-peg study simulate", description="Simulated participants, headless, on CPU.")
+    parser.add_argument("--participants", type=int, required=True, help="how many simulated participants")
+    parser.add_argument("--study-dir", type=pathlib.Path, required=True, help="the (simulated) study folder")
+    parser.add_argument("--repeats", type=int, default=9, help="times the procedure is repeated (the paper: 9)")
+    parser.add_argument("--feedback", choices=("on", "off", "both"), default="both", help="semi with/without feedback")
+    parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the participants and the trial starts")
+    parser.add_argument("--time-limit", type=float, default=60.0, help="seconds per leg before it fails")
+    return parser
+
+
+def simulate_main(argv: list[str]) -> int:
+    """`mjx-peg study simulate`: runs simulated participants; prints Table 1."""
+    args = _simulate_parser().parse_args(argv)
+    from teleop.study import results as results_lib
+    from teleop.study.protocol import protocol_legs
+    from teleop.study.report import report
+    from teleop.study.runner import conditions_for, simulate_study
+
+    if args.participants < 1:
+        raise _usage_error(f"--participants: must be at least 1, got {args.participants}")
+    protocol_legs(args.repeats)
+    conditions_for(args.feedback)
+    if args.time_limit <= 0:
+        raise _usage_error("--time-limit: must be positive")
+    results_lib.open_study(args.study_dir, simulated=True)
+    policy, path = _load_policy(args.checkpoint)
+    start = time.perf_counter()
+    simulate_study(
+        args.study_dir,
+        args.participants,
+        policy,
+        repeats=args.repeats,
+        feedback=args.feedback,
+        seed=args.seed,
+        time_limit_s=args.time_limit,
+        policy_path=path,
+    )
+    print(f"SIMULATED study: {time.perf_counter() - start:.0f} s wall\n")
+    text, _ = report(args.study_dir)
+    print(text)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------
+# study report
+# ---------------------------------------------------------------------------------------
+def _report_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mjx-peg study report", description="Table 1 and Fig. 2(b) of a study folder.")
+    parser.add_argument("study_dir", type=pathlib.Path, help="the study folder")
+    parser.add_argument("--plot", type=pathlib.Path, help="where to save Fig. 2(b) (default: STUDY_DIR/fig2b.png)")
+    parser.add_argument("--no-plot", action="store_true", help="print the tables only")
+    parser.add_argument("--participant", help="Fig. 2(b): whose session (default: the first)")
+    parser.add_argument("--condition", choices=("manual", "semi", "semi-feedback"), help="Fig. 2(b): which condition")
+    parser.add_argument("--leg", type=int, default=0, help="Fig. 2(b): which leg of the session (0 first)")
+    parser.add_argument("--json", type=pathlib.Path, help="also write the report's numbers as JSON")
+    return parser
+
+
+def report_main(argv: list[str]) -> int:
+    """`mjx-peg study report`: prints Table 1 and saves the Fig. 2(b) plot."""
+    args = _report_parser().parse_args(argv)
+    from teleop.study.report import report
+
+    plot = None if args.no_plot else (args.plot or args.study_dir / "fig2b.png")
+    text, data = report(args.study_dir, plot, participant=args.participant, condition=args.condition, leg=args.leg)
+    print(text)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(data, indent=2, default=float))
+        print(f"report data: {args.json}")
+    return 0
+
+
+COMMANDS = {"run": run_main, "simulate": simulate_main, "report": report_main}
+
+
+def main(argv: list[str]) -> int:
+    """`mjx-peg study run|simulate|report ...`."""
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0 if argv else 2
+    if argv[0] not in COMMANDS:
+        raise _usage_error(f"unknown command {argv[0]!r}; choose one of {', '.join(COMMANDS)}")
+    try:
+        return COMMANDS[argv[0]](argv[1:])
+    except SystemExit as exit_:  # --help
+        return int(exit_.code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,260 @@
+"""Running study sessions: one participant, one condition, the whole protocol, into the study folder.
+
+`run_study_session` is shared by the real study (`mjx-peg study run`, a person in the viewer)
+and the simulated one; `simulate_study` draws N simulated participants (`operator_model`) and
+runs each through every condition, headless on CPU, reusing one compiled `Autopilot`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from mjx_peg.config import EnvConfig
+from teleop.config import AutonomyConfig, SessionConfig
+from teleop.runtime import Autopilot, Session, SimulatedClock
+from teleop.study import results as results_lib
+from teleop.study.operator_model import SimulatedParticipant, draw_participant
+from teleop.study.protocol import procedure_metrics, protocol_legs, run_protocol
+
+FEEDBACK_CHOICES = ("off", "on", "both")
+
+
+def session_config(mode: str, seed: int, env: EnvConfig | None = None, **overrides) -> SessionConfig:
+    """The runtime's configuration for a condition: manual (no policy) or semi-autonomous.
+
+    Args:
+        mode: "manual" or "semi".
+        seed: seed of the trial starts (the same seed gives the same ring yaws and tool starts).
+        env: the task; the manual condition takes the policy's so both conditions share one scene.
+        overrides: further `SessionConfig` fields (mapping, ...).
+    """
+    if mode == "manual":
+        autonomy = overrides.pop("autonomy", AutonomyConfig(start_mode="manual", allow_auto=False))
+        return SessionConfig(env=env, autonomy=autonomy, seed=seed, **overrides)
+    if mode == "semi":
+        return SessionConfig(seed=seed, **overrides)
+    raise ValueError(f"--condition: {mode!r}; choose manual or semi")
+
+
+def policy_info(policy, path: str | pathlib.Path | None = None) -> dict | None:
+    """What results.json records of the policy: its path and metadata."""
+    if policy is None:
+        return None
+    return {"path": None if path is None else str(path), "metadata": policy.metadata}
+
+
+def run_study_session(
+    study_dir: str | pathlib.Path,
+    participant: str,
+    condition: str,
+    device,
+    *,
+    policy=None,
+    policy_path: str | pathlib.Path | None = None,
+    simulated: bool,
+    repeats: int = 9,
+    time_limit_s: float = 180.0,
+    seed: int = 0,
+    config: SessionConfig | None = None,
+    clock: Callable[[], float] | None = None,
+    autopilot: Autopilot | None = None,
+    observers: Sequence[Callable] = (),
+    hooks: Sequence[Callable] = (),
+    run_leg: Callable | None = None,
+    on_leg_start: Callable | None = None,
+    on_leg_end: Callable | None = None,
+    realtime: bool = False,
+    extra: Callable[[], dict] | None = None,
+) -> tuple[pathlib.Path, dict]:
+    """Runs the protocol for one participant in one condition; writes session.jsonl and results.json.
+
+    Args:
+        study_dir: the study folder (created if needed; its kind must match `simulated`).
+        participant: the participant's ID.
+        condition: "manual", "semi" or "semi-feedback".
+        device: the connected input device.
+        policy: the policy (semi-autonomous conditions); ignored for manual.
+        simulated: the participant is simulated (labels the results).
+        extra: called at the end for more results.json fields (the simulated participant's model).
+        The rest: as `teleop.runtime.Session` and `protocol.run_protocol`.
+
+    Returns:
+        (the session folder, the results written).
+    """
+    results_lib.check_participant_id(participant)
+    if condition not in results_lib.CONDITIONS:
+        raise ValueError(f"condition: {condition!r}; choose one of {results_lib.CONDITIONS}")
+    mode = "manual" if condition == "manual" else "semi"
+    if mode == "semi" and policy is None:
+        raise ValueError("--checkpoint: the semi-autonomous condition needs a policy")
+    root = results_lib.open_study(study_dir, simulated)
+    legs = protocol_legs(repeats)
+    env = policy.env_config if policy is not None else None
+    config = config if config is not None else session_config(mode, seed, env)
+    session_dir = results_lib.new_session_dir(root, participant, condition)
+    session = Session(
+        device,
+        policy if mode == "semi" else None,
+        config,
+        clock=clock,
+        log_path=session_dir / "session.jsonl",
+        observers=observers,
+        hooks=hooks,
+        autopilot=autopilot if mode == "semi" else None,
+    )
+    with session:
+        leg_results = run_protocol(
+            session,
+            legs,
+            time_limit_s=time_limit_s,
+            run_leg=run_leg,
+            on_leg_start=on_leg_start,
+            on_leg_end=on_leg_end,
+            realtime=realtime,
+        )
+    payload = results_lib.results_payload(
+        participant=participant,
+        condition=condition,
+        simulated=simulated,
+        legs=leg_results,
+        procedures=procedure_metrics(leg_results),
+        repeats=repeats,
+        policy=policy_info(policy if mode == "semi" else None, policy_path),
+        device=getattr(device, "name", type(device).__name__),
+        extra={"seed": seed, **(extra() if extra is not None else {})},
+    )
+    results_lib.write_results(session_dir, payload)
+    return session_dir, payload
+
+
+def conditions_for(feedback: str) -> tuple[str, ...]:
+    """The conditions a simulated study runs for `--feedback off|on|both`."""
+    if feedback not in FEEDBACK_CHOICES:
+        raise ValueError(f"--feedback: {feedback!r}; choose one of {FEEDBACK_CHOICES}")
+    return {"off": ("manual", "semi"), "on": ("manual", "semi-feedback"), "both": results_lib.CONDITIONS}[feedback]
+
+
+def _free_ids(study_dir: pathlib.Path, count: int) -> list[str]:
+    taken = {p.name.removeprefix("participant_") for p in study_dir.glob("participant_*")}
+    ids, number = [], 1
+    while len(ids) < count:
+        candidate = f"sim{number:02d}"
+        if candidate not in taken:
+            ids.append(candidate)
+        number += 1
+    return ids
+
+
+def simulate_study(
+    study_dir: str | pathlib.Path,
+    participants: int,
+    policy,
+    *,
+    repeats: int = 9,
+    feedback: str = "both",
+    seed: int = 0,
+    time_limit_s: float = 60.0,
+    policy_path: str | pathlib.Path | None = None,
+    autopilot: Autopilot | None = None,
+    progress: Callable[[str], None] | None = print,
+) -> list[pathlib.Path]:
+    """Runs N simulated participants through the protocol in every condition (headless, CPU).
+
+    Each participant's parameters are drawn from `operator_model.PARAMETERS` (seeded by `seed`
+    and the participant's number); the conditions of one participant share the trial starts
+    (ring yaws, tool starts) and the participant's own seed, so they differ only by the condition.
+    New participants get IDs not yet in the folder (sim01, sim02, ...), so nothing is overwritten.
+
+    Returns:
+        The session folders written.
+    """
+    if not isinstance(participants, int) or participants < 1:
+        raise ValueError(f"--participants: must be at least 1, got {participants!r}")
+    conditions = conditions_for(feedback)
+    protocol_legs(repeats)  # validates repeats before anything is written
+    if policy is None:
+        raise ValueError("--checkpoint: the simulated study's semi-autonomous condition needs a policy")
+    root = results_lib.open_study(study_dir, simulated=True)
+    if autopilot is None:
+        from mjx_peg import scene as scene_lib
+
+        env = policy.env_config
+        model = scene_lib.load_scene(env.scene_file or scene_lib.asset_path(env.layout))
+        autopilot = Autopilot(policy, model)
+    folders = []
+    for number, participant in enumerate(_free_ids(root, participants)):
+        params = draw_participant(np.random.default_rng([seed, number, 1]))
+        session_seed = int(np.random.default_rng([seed, number, 2]).integers(2**31))
+        for condition in conditions:
+            start = time.perf_counter()
+            clock = SimulatedClock()
+            mode = "manual" if condition == "manual" else "semi"
+            config = session_config(mode, session_seed, policy.env_config)
+            geometry = _geometry(policy.env_config)
+            device = SimulatedParticipant(
+                geometry,
+                params,
+                config.mapping,
+                feedback=condition == "semi-feedback",
+                clock=clock,
+                seed=session_seed,
+            )
+
+            def extra(device=device):
+                return {
+                    "operator": {
+                        "model": "teleop.study.operator_model.SimulatedParticipant",
+                        "params": dataclasses.asdict(device.params),
+                        "feedback": device.feedback,
+                        "identification_s": {str(k): round(v, 4) for k, v in device.identification_s.items()},
+                        "phases": {str(k): v for k, v in device.phases.items()},
+                    }
+                }
+
+            folder, payload = run_study_session(
+                root,
+                participant,
+                condition,
+                device,
+                policy=policy,
+                policy_path=policy_path,
+                simulated=True,
+                repeats=repeats,
+                time_limit_s=time_limit_s,
+                seed=session_seed,
+                config=config,
+                clock=clock,
+                autopilot=autopilot,
+                observers=[device.observe],
+                extra=extra,
+            )
+            folders.append(folder)
+            if progress is not None:
+                s = payload["summary"]
+                t_mean = "n/a" if s["T_s_mean"] is None else f"{s['T_s_mean']:.1f} s"
+                progress(
+                    f"SIMULATED {participant} {condition:<13}: M {s['M_mm_mean']:6.1f} mm, T {t_mean} per procedure; "
+                    f"{s['legs_failed']} of {s['legs']} legs failed; {time.perf_counter() - start:.1f} s wall"
+                )
+    return folders
+
+
+_GEOMETRY_CACHE: dict = {}
+
+
+def _geometry(env: EnvConfig):
+    """The scene's static geometry for an env config (read once)."""
+    from mjx_peg import scene as scene_lib
+    from mjx_peg.scripted import SceneGeometry
+
+    key = env.scene_file or env.layout
+    if key not in _GEOMETRY_CACHE:
+        _GEOMETRY_CACHE[key] = SceneGeometry.from_model(
+            scene_lib.load_scene(env.scene_file or scene_lib.asset_path(env.layout))
+        )
+    return _GEOMETRY_CACHE[key]
