@@ -443,6 +443,7 @@ def report(study_dir: str | pathlib.Path, plot: str | pathlib.Path | None = None
             f"({'simulated participant' if study.simulated else 'participant'})"
         )
         saved = plot_fig2b(c, plot, title.strip())
-        data["plot"] = {"path": str(saved), "trial": trial, "rmse_mm": c.rmse_mm, "max_mm": c.max_error_mm}
+        data["plot"] = {"path": str(saved), "title": title.strip(), "trial": trial}
+        data["plot"].update(rmse_mm=c.rmse_mm, max_mm=c.max_error_mm)
         lines.append(f"{label}plot: {saved} (trial {trial}: RMSE {c.rmse_mm:.2f} mm, max {c.max_error_mm:.2f} mm)")
     return text + "\n" + "\n".join(lines), data
