@@ -423,7 +423,9 @@ def env_main(argv: list[str]) -> int:
     return 1 if any("error" in r for r in report["results"]) else 0
 
 
-_USAGE = "usage: mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]"
+_USAGE = """usage: mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]
+       mjx-peg bench train [--preset P] [--target-success S] ...   (see --help)
+       mjx-peg bench gym [...]                                      SB3 DQN against ours (see --help)"""
 
 
 def main(argv: list[str]) -> int:
@@ -440,4 +442,8 @@ def main(argv: list[str]) -> int:
         from train.bench import main as train_bench_main
 
         return train_bench_main(rest)
-    raise UsageError(f"unknown benchmark {name!r}; choose env or train")
+    if name == "gym":
+        from mjx_peg.bench_gym import main as gym_bench_main
+
+        return gym_bench_main(rest)
+    raise UsageError(f"unknown benchmark {name!r}; choose env, train or gym")
