@@ -188,7 +188,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     ),
     Parameter(
         "movement_time_cv", 0.12, 0.02, 0.05, 0.2, "",
-        "trial-to-trial coefficient of variation of movement time (about 10-15% in aimed movements)",
+        "trial-to-trial coefficient of variation of movement and reaction times (about 10-15%)",
     ),
     Parameter(
         "dwell_s", 0.22, 0.04, 0.12, 0.35, "s",
@@ -246,7 +246,7 @@ class ParticipantParams:
     rotation_b_s_per_bit: float = 0.15
     """Slope of the rotational index of difficulty."""
     movement_time_cv: float = 0.12
-    """Coefficient of variation of each movement's duration."""
+    """Coefficient of variation of each movement's duration and each reaction time."""
     dwell_s: float = 0.22
     """Pause after each arrival."""
     grip_s: float = 0.3
@@ -441,8 +441,13 @@ class SimulatedParticipant(Device):
                 self._set_phase("watch", t_s)
             else:
                 alternatives = len(self.geometry.wall_midpoints)
-                self._wait_s = hick_hyman_time(alternatives, self.params.simple_rt_s, self.params.hick_b_s_per_bit)
+                rt = hick_hyman_time(alternatives, self.params.simple_rt_s, self.params.hick_b_s_per_bit)
+                self._wait_s = rt * self._spread()
                 self._set_phase("perceive", t_s)
+
+    def _spread(self) -> float:
+        """A trial-to-trial factor on a duration: lognormal with the participant's coefficient of variation."""
+        return max(0.3, float(self._rng.lognormal(0.0, self.params.movement_time_cv)))
 
     def _set_phase(self, phase: str, t_s: float) -> None:
         self.phase = phase
@@ -473,7 +478,7 @@ class SimulatedParticipant(Device):
             waiting = mode is Mode.HOLD and view.hold_reason in ("handover", "auto gave up", "start")
             impatient = mode is Mode.AUTO and view.t_s - self._trial_start_s >= self.params.patience_s
             if waiting or impatient:
-                self._wait_s = self.params.simple_rt_s * max(0.3, self._rng.lognormal(0.0, 0.1))
+                self._wait_s = self.params.simple_rt_s * self._spread()
                 self._mismatch_deg = self._roll_mismatch(view)
                 self._set_phase("react", view.t_s)
         elif self.phase == "react":
@@ -500,7 +505,7 @@ class SimulatedParticipant(Device):
         duration = identification_time(
             self._mismatch_deg, self.params.identify_base_s, self.params.identify_per_bit_s, factor
         )
-        self._probe_s = max(0.4, duration * max(0.3, self._rng.lognormal(0.0, self.params.movement_time_cv)))
+        self._probe_s = max(0.4, duration * self._spread())
         self.identification_s[self._trial] = self._probe_s
         angle = self._rng.uniform(0.0, 2.0 * math.pi)
         self._probe_direction = np.array([math.cos(angle), math.sin(angle), 0.0])

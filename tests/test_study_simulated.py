@@ -1,0 +1,138 @@
+"""A small simulated study in CI: 2 participants x (manual, semi, semi + feedback) x 1 procedure.
+
+With the trained policy (checkpoints/ddqn-gpu) the semi-autonomous condition must reduce M;
+without it (a freshly initialised network, before the checkpoint lands) only the structure,
+the labels and the feedback's effect on the identification phase are checked.
+"""
+
+import json
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from mjx_peg import scene as scene_lib
+from mjx_peg.scripted import SceneGeometry
+from teleop.runtime import Autopilot, Session, SimulatedClock
+from teleop.session_log import read_log, trial_metrics
+from teleop.study import operator_model as om
+from teleop.study.protocol import Leg, leg_trial
+from teleop.study.report import report
+from teleop.study.runner import session_config, simulate_study
+
+TRAINED = pathlib.Path(__file__).resolve().parents[1] / "checkpoints" / "ddqn-gpu"
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory):
+    """The trained policy if it is committed, else freshly initialised params of the CPU preset's network."""
+    from train.checkpoint import export_policy, load_policy
+
+    if TRAINED.exists():
+        return load_policy(TRAINED)
+    from train.config import PRESETS
+    from train.networks import QNetwork
+
+    config = PRESETS["cpu"]
+    render = config.env.render
+    obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
+    params = QNetwork(config.network, 27).init(jax.random.PRNGKey(7), obs)
+    path = tmp_path_factory.mktemp("study") / "policy"
+    export_policy(path, jax.device_get(params), config, {"note": "fresh params, for tests"})
+    return load_policy(path)
+
+
+@pytest.fixture(scope="module")
+def autopilot(policy):
+    model = scene_lib.load_scene(scene_lib.asset_path(policy.env_config.layout))
+    pilot = Autopilot(policy, model)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    pilot.warm_up(data)
+    return pilot
+
+
+@pytest.fixture(scope="module")
+def study(policy, autopilot, tmp_path_factory):
+    root = tmp_path_factory.mktemp("sim") / "study"
+    folders = simulate_study(
+        root, 2, policy, repeats=1, feedback="both", seed=5, time_limit_s=40.0, autopilot=autopilot, progress=print
+    )
+    return root, folders
+
+
+def test_simulated_study_structure_and_labels(study):
+    root, folders = study
+    assert json.loads((root / "study.json").read_text())["simulated"] is True
+    expected = {f"participant_sim0{p}/{c}" for p in (1, 2) for c in ("manual", "semi", "semi-feedback")}
+    assert {f"{f.parent.name}/{f.name}" for f in folders} == expected
+    for folder in folders:
+        results = json.loads((folder / "results.json").read_text())
+        assert results["simulated"] is True and results["label"] == "SIMULATED"
+        assert len(results["legs"]) == 3 and len(results["procedures"]) == 1
+        assert results["operator"]["model"].endswith("SimulatedParticipant")
+        # The results' M and T are the log's, computed from its records alone.
+        metrics = trial_metrics(read_log(folder / "session.jsonl"))
+        assert [m.M_mm for m in metrics] == pytest.approx([leg["M_mm"] for leg in results["legs"]])
+        assert [m.success for m in metrics] == [leg["success"] for leg in results["legs"]]
+    text, data = report(root, root / "fig2b.png")
+    assert text.startswith("SIMULATED") and "SIMULATED Table 1" in text and (root / "fig2b.png").is_file()
+    assert set(data["table1"]["M_mm"]) == {"manual", "semi", "semi-feedback"}
+    assert data["correspondence"]["manual"]["rmse_mm"] < 2.0  # the gripper follows the mapped controller
+    print("\n" + text)
+
+
+def test_manual_legs_succeed_and_the_semi_condition_reduces_m(study, policy):
+    root, _ = study
+    _, data = report(root)
+    rows = data["table1"]["rows"]
+    manual = {r["participant"]: r for r in rows if r["condition"] == "manual"}
+    assert all(r["complete"] == 1 for r in manual.values())  # the simulated participants can do the task
+    if not TRAINED.exists():
+        pytest.skip("the trained policy (checkpoints/ddqn-gpu) is not committed yet: M reduction not checked")
+    semi = {r["participant"]: r for r in rows if r["condition"] == "semi"}
+    # The policy does the approach: the hand travels less in every participant.
+    assert all(semi[p]["M_mm"] < manual[p]["M_mm"] for p in manual)
+    assert data["table1"]["reduction_pct"]["M_semi"] > 20.0
+
+
+def test_feedback_shortens_the_identification_after_the_handover(study):
+    root, _ = study
+    for participant in ("sim01", "sim02"):
+        without, with_ = (
+            json.loads((root / f"participant_{participant}" / c / "results.json").read_text())["operator"]
+            for c in ("semi", "semi-feedback")
+        )
+        assert with_["feedback"] and not without["feedback"]
+        assert with_["params"] == without["params"]  # the same participant in both conditions
+        mean = [np.mean(list(r["identification_s"].values())) for r in (without, with_)]
+        assert mean[1] < mean[0]
+
+
+def test_reaction_delay_after_the_takeover_signal(policy, autopilot):
+    """The hand keeps still while the policy drives, then moves one simple reaction time after the
+    handover (or after its patience ran out)."""
+    params = om.ParticipantParams(tremor_rms_mm=0.0, movement_time_cv=0.0, patience_s=3.0)
+    clock = SimulatedClock()
+    model = scene_lib.load_scene(scene_lib.asset_path(policy.env_config.layout))
+    device = om.SimulatedParticipant(SceneGeometry.from_model(model), params, clock=clock, seed=0)
+    session = Session(
+        device, policy, session_config("semi", 0), clock=clock, observers=[device.observe], autopilot=autopilot
+    )
+    session.start_trial(leg_trial(session, Leg(0, 0, 1, 2), None, 20.0)[0])
+    start = device.latest().position_mm.copy()
+    moved = None
+    while moved is None and session.time_s < 8.0:
+        session.step()
+        if np.linalg.norm(device.latest().position_mm - start) > 1e-9:
+            moved = session.time_s
+    phases = dict((name, t) for t, name in device.phases[0])
+    assert "react" in phases and moved is not None
+    assert phases["react"] <= 3.0 + 2 * session.dt  # the handover, or the patience of 3 s
+    assert (
+        phases["react"] + params.simple_rt_s <= moved + 1e-9 <= phases["react"] + params.simple_rt_s + 2.5 * session.dt
+    )
+    session.close()
