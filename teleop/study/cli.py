@@ -111,7 +111,7 @@ def run_main(argv: list[str]) -> int:
     from teleop.devices.base import DeviceError
     from teleop.runtime import SimulatedClock
     from teleop.study import results as results_lib
-    from teleop.study.feedback import GraspPoseOverlay
+    from teleop.study.feedback import GraspPoseOverlay, TextLabel
     from teleop.study.protocol import protocol_legs
     from teleop.study.runner import run_study_session, session_config
 
@@ -145,6 +145,8 @@ def run_main(argv: list[str]) -> int:
     clock = SimulatedClock() if simulated else time.monotonic
     device, extra = _make_device(args, model, mapping, clock, condition)
     overlays = [GraspPoseOverlay()] if condition == "semi-feedback" else []
+    if simulated:
+        overlays.append(TextLabel(f"SIMULATED participant ({args.device})"))
     hooks, recorder = [], None
     if args.record is not None:
         from teleop.video import VideoRecorder

@@ -147,3 +147,17 @@ class GraspPoseOverlay:
             f"grasp pose: turn {pose.roll_error_deg:4.1f} deg (roll {pose.roll_deg:6.1f}), "
             f"{pose.distance_mm:4.1f} mm to the wall"
         )
+
+
+class TextLabel:
+    """An overlay that draws no geometry, only a fixed line of text (e.g. "SIMULATED participant")."""
+
+    def __init__(self, text: str):
+        self._text = text
+
+    def __call__(self, scene: mujoco.MjvScene, session) -> None:
+        """Draws nothing into the scene."""
+
+    def text(self, session) -> str:
+        """The label."""
+        return self._text
