@@ -119,17 +119,22 @@ def test_rollout_fills_the_replay_with_the_env_frames(tiny_config, tiny_history)
         items.step_count[1:steps], np.where(items.is_reset[: steps - 1], 0, items.step_count[: steps - 1] + 1)
     )
     np.testing.assert_array_equal(items.frame[0], states[0].env_state.obs[..., -1])
-    np.testing.assert_array_equal(items.reward[steps - 1], final.env_state.reward)
     np.testing.assert_array_equal(items.terminated[:steps], np.concatenate([log.success for log in logs]))
     # Envs whose episode ran through all the steps: the current stack holds the last k - 1 stored
-    # frames (and one not stored yet), and the return is the sum of the stored rewards.
+    # frames (and one not stored yet), and the stored ("progress") rewards telescope to the
+    # potential's change over the episode: d and the angle error at the start and now.
     whole = ~finished.any(axis=0)
     assert whole.any()
     stored = np.moveaxis(items.frame[steps - k + 1 : steps], 0, -1)  # (envs, H, W, k - 1)
     np.testing.assert_array_equal(stored[whole], final.env_state.obs[whole][..., :-1])
-    np.testing.assert_allclose(
-        items.reward[:steps, whole].sum(axis=0), final.episode_return[whole], rtol=1e-5, atol=1e-4
-    )
+    assert tiny_config.reward_transform == "progress"
+    start, now = states[0].env_state, final.env_state
+
+    def potential(state):
+        return -(state.distance_mm + tiny_config.angle_weight * state.angle_error_deg)
+
+    telescoped = tiny_config.reward_scale * (potential(now) - potential(start))
+    np.testing.assert_allclose(items.reward[:steps, whole].sum(axis=0), telescoped[whole], rtol=1e-4, atol=1e-3)
 
 
 # ------------------------------------------------------------------------------------
@@ -250,7 +255,7 @@ def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_run, tmp
     assert first.epochs == 2 and RunCheckpoints(run_b, 2).latest_epoch() == 2
     printed = capsys.readouterr().out
     # The replay's size line: frame bytes plus the per-step fields.
-    assert f"x {64 * 64 + 15} B" in printed
+    assert f"x {64 * 64 + 14} B" in printed
     # The config passed on resume is ignored: the run's own config.json is used.
     second = run_training(dataclasses.replace(tiny_config, seed=99), run_b, resume=True, progress=False)
     assert second.epochs == 4 and second.env_steps == result_a.env_steps

@@ -180,7 +180,7 @@ PRESETS: dict[str, TrainConfig] = {
     "gpu": TrainConfig(
         num_envs=2048,
         rollout_steps=8,
-        total_env_steps=6_000_000,
+        total_env_steps=3_600_000,
         replay_ratio=1 / 64,
         buffer_size=1_000_000,
         learning_starts=50_000,
@@ -191,7 +191,7 @@ PRESETS: dict[str, TrainConfig] = {
         eval_every=10,
         eval_envs=1024,
         checkpoint_every=50,
-        stop_at_success=0.98,
+        stop_at_success=0.97,
     ),
     # A few seconds: for tests and smoke runs.
     "tiny": TrainConfig(
