@@ -1,6 +1,6 @@
 """A small simulated study in CI: 2 participants x (manual, semi, semi + feedback) x 1 procedure.
 
-With the trained policy (checkpoints/ddqn-gpu) the semi-autonomous condition must reduce M;
+With a shipped policy (checkpoints/ddqn-gpu, else checkpoints/ddqn-cpu) the semi-autonomous condition must reduce M;
 without it (a freshly initialised network, before the checkpoint lands) only the structure,
 the labels and the feedback's effect on the identification phase are checked.
 """
@@ -23,7 +23,8 @@ from teleop.study.protocol import Leg, leg_trial
 from teleop.study.report import report
 from teleop.study.runner import session_config, simulate_study
 
-TRAINED = pathlib.Path(__file__).resolve().parents[1] / "checkpoints" / "ddqn-gpu"
+SHIPPED = [pathlib.Path(__file__).resolve().parents[1] / "checkpoints" / name for name in ("ddqn-gpu", "ddqn-cpu")]
+TRAINED = next((path for path in SHIPPED if path.exists()), SHIPPED[0])
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +93,7 @@ def test_manual_legs_succeed_and_the_semi_condition_reduces_m(study, policy):
     manual = {r["participant"]: r for r in rows if r["condition"] == "manual"}
     assert all(r["complete"] == 1 for r in manual.values())  # the simulated participants can do the task
     if not TRAINED.exists():
-        pytest.skip("the trained policy (checkpoints/ddqn-gpu) is not committed yet: M reduction not checked")
+        pytest.skip("no trained policy is committed under checkpoints/: M reduction not checked")
     # The policy does the approach (about a third of a manual leg's hand travel): M goes down on
     # average, though the wait, the tremor while waiting and the post-handover probing give some back.
     assert data["table1"]["reduction_pct"]["M_semi"] > 0.0

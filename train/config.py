@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from mjx_peg.config import EnvConfig
+from mjx_peg.config import EnvConfig, RenderConfig
 
 
 def _require(condition: bool, field: str, message: str) -> None:
@@ -160,21 +160,23 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command, sized for a 2-core CPU (100k env steps; its wall-clock is unmeasured).
+    # The README's main command, sized for a 2-core CPU (15 minutes): 32x32 frames, one ray per
+    # pixel, a small network. On XLA's CPU backend a gradient step costs far more than an env step.
     "cpu": TrainConfig(
+        env=EnvConfig(render=RenderConfig(image_size=32, supersample=1)),
+        network=NetworkConfig(conv_features=(16, 32), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=128),
         num_envs=16,
         rollout_steps=16,
-        total_env_steps=100_000,
+        total_env_steps=64_000,
         replay_ratio=1 / 8,
         buffer_size=50_000,
         learning_starts=2_000,
         batch_size=64,
-        network=NetworkConfig(conv_features=(16, 32, 32), hidden=256),
         target_period=250,
-        epsilon_decay_steps=40_000,
-        eval_every=100,
+        epsilon_decay_steps=30_000,
+        eval_every=50,
         eval_envs=48,
-        checkpoint_every=100,
+        checkpoint_every=50,
     ),
     # One GPU at scale.
     "gpu": TrainConfig(
