@@ -6,6 +6,7 @@ policy, MuJoCo (C) physics with contacts, the shared renderer; faults; video; th
 
 import dataclasses
 import math
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -312,3 +313,29 @@ def test_bench_reports_latency_and_real_time_factor(policy, autopilot):
     assert auto["ticks"] == 50 and auto["decision_latency"]["count"] >= 45
     assert auto["real_time_factor"] > 0 and report["manual"]["success"]
     print("\n" + format_report(report))
+
+
+SHIPPED_POLICY = pathlib.Path(__file__).resolve().parents[1] / "checkpoints" / "ddqn-cpu"
+# A start from which the shipped policy reaches the coarse goal (it does from 56% of random
+# starts): the trial exercises the handover, not the policy's success rate.
+HANDOVER_TRIAL = dataclasses.replace(TRIAL, ring_yaw_deg=100.0)
+
+
+def test_the_shipped_policy_hands_over_and_the_operator_finishes(model):
+    from train.checkpoint import load_policy
+
+    policy = load_policy(SHIPPED_POLICY)
+    semi, _ = operator_session(model, policy, SEMI, None, OperatorConfig(patience_s=30.0))
+    result, _ = semi.run_trial(HANDOVER_TRIAL)
+    semi.close()
+    manual, _ = operator_session(model, None, MANUAL)
+    manual_result, _ = manual.run_trial(HANDOVER_TRIAL)
+    manual.close()
+    assert [e for _, e in result.events][:3] == ["auto engaged", "handover", "override"]
+    assert result.success and manual_result.success
+    # The policy did the approach, so the hand travelled less than in the manual session.
+    assert result.M_mm < manual_result.M_mm
+    print(
+        f"\nshipped policy: handover after {result.decisions} decisions; semi T {result.T_s:.2f} s, "
+        f"M {result.M_mm:.1f} mm; manual T {manual_result.T_s:.2f} s, M {manual_result.M_mm:.1f} mm"
+    )
