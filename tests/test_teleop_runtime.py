@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mjx_peg import scene as scene_lib
-from mjx_peg.renderer import geom_poses
+from mjx_peg.renderer import Renderer, geom_poses
 from mjx_peg.scripted import SceneGeometry
 from teleop.autonomy import Mode
 from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
@@ -122,7 +122,8 @@ def test_auto_uses_the_env_mdp_and_its_pixels(env, policy, autopilot):
     np.testing.assert_allclose(session.actuator_targets(command), env_ctrl, atol=1e-6)
     # The policy's first observation is the env's frame of the same MjData, stacked as a reset stacks it.
     autopilot.decide(session.data, fresh=True)
-    frame = np.asarray(jax.jit(env.renderer.frame)(*geom_poses(session.data)))
+    renderer = Renderer(env.mj_model, policy.env_config.render)  # the policy's frames, as its env renders them
+    frame = np.asarray(jax.jit(renderer.frame)(*geom_poses(session.data)))
     np.testing.assert_array_equal(autopilot.obs, np.repeat(frame[..., None], 4, axis=-1))
     session.close()
 
