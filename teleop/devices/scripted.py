@@ -33,6 +33,20 @@ from teleop.devices.base import ControllerSample, Device
 _MM = 1e-3
 
 
+def ring_lifted(geometry: planner.SceneGeometry, view) -> bool:
+    """The ring's lowest corner is above the peg tops (a view's ring pose, mm)."""
+    corners_z = view.ring_mm[2] * _MM + geometry.ring_corners @ view.ring_rotation[2]
+    return bool(np.min(corners_z) > geometry.peg_top)
+
+
+def hand_for_pose(mapping: MappingConfig, anchor, pose, jaw: float):
+    """The hand position (mm), orientation (wxyz, or None) and grip that command a planned tool
+    pose `(x, y, z, roll)` (m, rad) and jaw angle (rad) through the mapping engaged at `anchor`."""
+    tool = mapping_lib.ToolCommand(pose[:3] / _MM, [math.degrees(pose[3]), 0.0, 0.0], math.degrees(jaw))
+    position, quat = mapping_lib.inverse_target(mapping, anchor, tool)
+    return position, quat, mapping_lib.jaw_to_grip(mapping, tool.jaw_deg)
+
+
 @dataclasses.dataclass(frozen=True)
 class OperatorConfig:
     """How the scripted operator behaves."""
@@ -202,24 +216,18 @@ class ScriptedOperator(Device):
         )
         self._plan("release", waypoints, view)
 
-    def _ring_lifted(self, view) -> bool:
-        corners_z = view.ring_mm[2] * _MM + self.geometry.ring_corners @ view.ring_rotation[2]
-        return bool(np.min(corners_z) > self.geometry.peg_top)
-
     def _follow_plan(self, view, dt: float) -> None:
         self._plan_time += dt
         pose, jaw = self._trajectory(self._plan_time)
-        tool = mapping_lib.ToolCommand(pose[:3] / _MM, [math.degrees(pose[3]), 0.0, 0.0], math.degrees(jaw))
-        position, quat = mapping_lib.inverse_target(self.mapping, self._anchor, tool)
+        position, quat, self._grip = hand_for_pose(self.mapping, self._anchor, pose, jaw)
         self._position = position
         if quat is not None:
             self._quat = quat
-        self._grip = mapping_lib.jaw_to_grip(self.mapping, tool.jaw_deg)
         # Two ticks after the plan's end the command has arrived: take the next step.
         if self._plan_time < self._trajectory.duration + 2.0 * dt:
             return
         if self.phase == "grasp":
-            if self._ring_lifted(view):
+            if ring_lifted(self.geometry, view):
                 if self.config.reposition_after_lift:
                     self._set_phase("reposition", view.t_s)
                 else:

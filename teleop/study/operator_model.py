@@ -48,6 +48,7 @@ from teleop import mapping as mapping_lib
 from teleop.autonomy import Mode
 from teleop.config import MappingConfig
 from teleop.devices.base import ControllerSample, Device
+from teleop.devices.scripted import hand_for_pose, ring_lifted
 
 _MM = 1e-3
 EFFECTIVE_WIDTH_FACTOR = 4.133
@@ -568,24 +569,18 @@ class SimulatedParticipant(Device):
         self._plan_time = 0.0
         self._set_phase(phase, view.t_s)
 
-    def _ring_lifted(self, view) -> bool:
-        corners_z = view.ring_mm[2] * _MM + self.geometry.ring_corners @ view.ring_rotation[2]
-        return bool(np.min(corners_z) > self.geometry.peg_top)
-
     def _follow_plan(self, view, dt: float) -> None:
         self._plan_time += dt
         pose, jaw = self._trajectory(self._plan_time)
-        tool = mapping_lib.ToolCommand(pose[:3] / _MM, [math.degrees(pose[3]), 0.0, 0.0], math.degrees(jaw))
-        position, quat = mapping_lib.inverse_target(self.mapping, self._anchor, tool)
+        position, quat, self._grip = hand_for_pose(self.mapping, self._anchor, pose, jaw)
         self._position = position
         if quat is not None:
             self._quat = quat
-        self._grip = mapping_lib.jaw_to_grip(self.mapping, tool.jaw_deg)
         # Two ticks after the plan's end the command has arrived: take the next step.
         if self._plan_time < self._trajectory.duration + 2.0 * dt:
             return
         if self.phase == "grasp":
-            if self._ring_lifted(view):
+            if ring_lifted(self.geometry, view):
                 self._start_carry(view, "carry")
             elif self._attempts < self.max_attempts:
                 self._start_grasp(view, primary=False)
