@@ -284,7 +284,8 @@ def _version(package: str) -> str | None:
         return None
 
 
-def _host_cpu() -> str:
+def host_cpu() -> str:
+    """The host CPU's model name (from /proc/cpuinfo where there is one)."""
     try:
         for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
@@ -309,7 +310,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         "backend": backend,
         "device_kind": jax.devices()[0].device_kind,
         "device_count": jax.device_count(),
-        "host_cpu": _host_cpu(),
+        "host_cpu": host_cpu(),
         "host_cores": os.cpu_count(),
         "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__, "mujoco-mjx": _version("mujoco-mjx")},
         "env": {

@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 
+from mjx_peg.bench import host_cpu
+
 
 def _fresh_policy(tmp: pathlib.Path):
     import jax
@@ -152,7 +154,7 @@ def run_bench(policy, auto_seconds: float = 20.0, realtime_seconds: float = 5.0,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": {
             "cpu_count": os.cpu_count(),
-            "processor": _cpu_name(),
+            "processor": host_cpu(),
             "load_average": [round(v, 2) for v in os.getloadavg()],
             "python": platform.python_version(),
             "mujoco": mujoco.__version__,
@@ -165,16 +167,6 @@ def run_bench(policy, auto_seconds: float = 20.0, realtime_seconds: float = 5.0,
         "auto_realtime": realtime,
         "manual": manual,
     }
-
-
-def _cpu_name() -> str:
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def format_report(report: dict) -> str:
