@@ -199,7 +199,9 @@ LEARNING_JOB = textwrap.dedent(
     run_dir = pathlib.Path(sys.argv[2]) / "run"
     result = run_training(config, run_dir, progress=False, baseline_episodes=config.eval_envs)
     curve = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+    best = json.loads((run_dir / "best_policy" / "policy.json").read_text())["metadata"]
     print("RESULT " + json.dumps({
+        "best": (best["env_steps"], best["success_rate"]),
         "greedy": result.final_eval["success_rate"], "random": result.random_success,
         "env_steps": result.env_steps, "seconds": result.wall_seconds,
         "curve": [(r["env_steps"], r["success_rate"], r["final_distance_mm"]) for r in curve],
@@ -230,6 +232,10 @@ def test_learns_to_beat_the_random_policy(learning_job):
     )
     assert result["env_steps"] == LEARNING_CONFIG.total_env_steps
     assert greedy >= random + 0.3, result
+    # best_policy/ holds the first evaluation with the run's highest greedy success
+    best_success = max(success for _, success, _ in result["curve"])
+    first_best = next(steps for steps, success, _ in result["curve"] if success == best_success)
+    assert result["best"] == [first_best, best_success]
 
 
 # ------------------------------------------------------------------------------------

@@ -15,10 +15,20 @@ import jax
 import numpy as np
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from train.checkpoint import CONFIG_FILE, RunCheckpoints, config_to_dict, export_policy, write_json_atomic
+from train.checkpoint import CONFIG_FILE, POLICY_FILE, RunCheckpoints, config_to_dict, export_policy, write_json_atomic
 from train.config import TrainConfig
 from train.logs import RunLog, eval_summary
 from train.loop import Trainer, random_policy_success
+
+BEST_POLICY_DIR = "best_policy"
+
+
+def _best_success(best_policy: pathlib.Path) -> float:
+    """The greedy success of the run's best policy so far (-1 if none was exported)."""
+    sidecar = best_policy / POLICY_FILE
+    if not sidecar.is_file():
+        return -1.0
+    return float(json.loads(sidecar.read_text())["metadata"]["success_rate"])
 
 
 class TrainingError(RuntimeError):
@@ -94,6 +104,7 @@ def run_training(
     last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
     summary: dict = {}
     epoch = int(state.epoch)
+    best_success = _best_success(run_dir / BEST_POLICY_DIR)
     recent_success: list[int] = []
     with Progress(
         TextColumn("[bold]train"),
@@ -132,9 +143,11 @@ def run_training(
                     **summary,
                 }
                 log.evaluation(record)
-                export_policy(
-                    run_dir / "policy", state.params, config, {k: record[k] for k in record if k != "per_position"}
-                )
+                metadata = {k: record[k] for k in record if k != "per_position"}
+                export_policy(run_dir / "policy", state.params, config, metadata)
+                if summary["success_rate"] > best_success:
+                    best_success = summary["success_rate"]
+                    export_policy(run_dir / BEST_POLICY_DIR, state.params, config, metadata)
                 bar.update(task, greedy=f"{summary['success_rate']:.1%}")
                 bar.console.print(
                     f"epoch {epoch}/{last_epoch}: {int(state.env_steps)} env steps, {rate:,.0f} env-steps/s, "
