@@ -136,6 +136,36 @@ class PegTransferEnv:
         self._tip_height = self.layout.tip_height * _MM
         self._jaw_open = np.radians(dims.instrument.jaw_open_deg)
         self._base_data = mjx.make_data(self.mjx_model, impl="jax")
+        self.observation_renderer = self.renderer
+        if not config.contacts:
+            # Nothing moves but the tool at its fixed height: each moving geom's silhouette
+            # fits a window fitted over the workspace, and only those rays are cast.
+            windows = self.renderer.fit_windows(*self._reachable_geom_poses())
+            self.observation_renderer = self.renderer.with_windows(windows)
+
+    def _reachable_geom_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Geom poses over the coarse task's reachable set: tip on a grid over the workspace
+        (1 mm beyond it) and across the roll range, the ring on each position at many yaws."""
+        m = self.mj_model
+        data = mujoco.MjData(m)
+        (x0, y0, x1, y1) = self.layout.workspace
+        roll_lo, roll_hi = m.jnt_range[m.joint("roll").id]
+        xs, ys = np.linspace(x0 - 1, x1 + 1, 9) * _MM, np.linspace(y0 - 1, y1 + 1, 9) * _MM
+        rolls = np.linspace(roll_lo, roll_hi, 13)
+        tools = np.array(np.meshgrid(xs, ys, rolls, indexing="ij")).reshape(3, -1).T
+        yaws = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+        rings = np.array([(x, y, yaw) for x, y in self._position_xy for yaw in yaws])
+        xpos, xmat = [], []
+        for k in range(max(len(tools), len(rings))):
+            (x, y, roll), (rx, ry, yaw) = tools[k % len(tools)], rings[k % len(rings)]
+            data.qpos[:] = m.qpos0
+            data.qpos[self._tool_qpos] = (x, y, self._tip_height, roll, 0.0, 0.0)
+            data.qpos[self._jaw_qpos] = self._jaw_open
+            data.qpos[self._ring_qpos : self._ring_qpos + 7] = (rx, ry, self._ring_z, *np.asarray(_yaw_quat(yaw)))
+            mujoco.mj_kinematics(m, data)
+            xpos.append(data.geom_xpos.copy())
+            xmat.append(data.geom_xmat.reshape(-1, 3, 3).copy())
+        return np.stack(xpos), np.stack(xmat)
 
     # ----------------------------------------------------------------------------------
     # Measurements shared with the CPU runtime: they read only arrays MjData also has.
@@ -161,8 +191,12 @@ class PegTransferEnv:
         )
 
     def render(self, data) -> jax.Array:
-        """The observation frame of an mjx.Data or mujoco.MjData, (size, size) uint8."""
-        return self.renderer.frame(*geom_poses(data))
+        """The observation frame of a state of this env (mjx.Data or MjData), (size, size) uint8.
+
+        Drawn by `observation_renderer`, which is valid for the poses this env's dynamics reach;
+        `renderer` draws any pose.
+        """
+        return self.observation_renderer.frame(*geom_poses(data))
 
     @property
     def num_actions(self) -> int:

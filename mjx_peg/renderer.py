@@ -10,10 +10,16 @@ Pipeline: camera -> region of interest -> grayscale -> resize -> uint8. The ROI 
 `image_size * supersample` points per side and each block of `supersample**2` samples is
 averaged; with an ROI of `image_size * supersample` frame pixels this is exactly rendering the
 full frame, clipping it and resizing it with an area filter.
+
+Moving geoms can be cast in windows: when each one's silhouette is known to fit a fixed
+number of ROI samples (`fit_windows`, over the poses the caller can reach), its rays are cast
+only inside a window placed at its projected bounding box, instead of all ROI samples. The
+pixels are the same as the full cast's; the work per frame scales with the geoms' screen area.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import jax
@@ -160,13 +166,87 @@ def _cast_groups(groups, geom_xpos, geom_xmat, origin, directions):
     return jnp.where(hit, ids[nearest], -1), best, jnp.where(hit, cos, 0.0)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Window:
+    """A moving geom cast inside a (rows, cols) window of ROI samples."""
+
+    geom: int
+    kind: str
+    size: np.ndarray  # (3,) MuJoCo geom_size
+    rows: int
+    cols: int
+
+
+def _box_corners(kind: str, size: np.ndarray) -> np.ndarray:
+    """(8, 3) corners of a geom's bounding box in its own frame."""
+    half = {"box": size, "cylinder": size[[0, 0, 1]], "sphere": size[[0, 0, 0]]}[kind]
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], np.float64)
+    return signs * half
+
+
+@dataclasses.dataclass(frozen=True)
+class _CameraProjection:
+    """Pinhole projection of world points onto the ROI's sample grid (row, col; centres at k)."""
+
+    origin: np.ndarray  # (3,)
+    rotation: np.ndarray  # (3, 3) camera to world
+    focal: float  # frame pixels
+    frame_size: tuple[int, int]  # width, height
+    roi: tuple[int, int, int, int]
+    samples: int  # per side
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, config: RenderConfig) -> _CameraProjection:
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera)
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)
+        focal = 0.5 * config.frame_height / np.tan(0.5 * np.radians(model.cam_fovy[cam_id]))
+        return cls(
+            data.cam_xpos[cam_id].copy(),
+            data.cam_xmat[cam_id].reshape(3, 3).copy(),
+            float(focal),
+            (config.frame_width, config.frame_height),
+            tuple(config.roi),
+            config.image_size * config.supersample,
+        )
+
+    def bounds(self, corners_local, xpos, xmat, xp):
+        """Min and max (row, col) over the projected corners; xpos (..., 3), xmat (..., 3, 3).
+
+        A convex geom's silhouette lies in its projected bounding box, so only the samples
+        from floor(min) to floor(max) on each axis can hit it.
+        """
+        world = xpos[..., None, :] + xp.einsum("...jk,ck->...cj", xmat, xp.asarray(corners_local, xpos.dtype))
+        camera = (world - xp.asarray(self.origin, xpos.dtype)) @ xp.asarray(self.rotation, xpos.dtype)
+        depth = -camera[..., 2]  # in front of the camera: positive
+        width, height = self.frame_size
+        u = 0.5 * width + self.focal * camera[..., 0] / depth
+        v = 0.5 * height - self.focal * camera[..., 1] / depth
+        x, y, w, h = self.roi
+        grid = xp.stack([(v - y) * self.samples / h - 0.5, (u - x) * self.samples / w - 0.5], axis=-1)
+        return xp.min(grid, axis=-2), xp.max(grid, axis=-2)
+
+
 class Renderer:
     """Renders the scene's camera with rays against its primitive geoms, in pure JAX.
 
     All methods are pure functions of the geom poses and are safe under `jit` and `vmap`.
     """
 
-    def __init__(self, model: mujoco.MjModel, config: RenderConfig = RenderConfig()):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        config: RenderConfig = RenderConfig(),
+        windows: dict[int, tuple[int, int]] | None = None,
+    ):
+        """Args:
+        model: the scene.
+        config: camera, ROI and observation size.
+        windows: optional `{geom_id: (rows, cols)}` for every moving visible geom, the size of
+            the window of ROI samples its silhouette always fits (see `fit_windows`); `frame`
+            then casts each of them only inside its window.
+        """
         self.config = config
         self._model = model
         visible = (model.geom_group < _VISIBLE_GROUPS) & (model.geom_rgba[:, 3] > 0)
@@ -192,6 +272,91 @@ class Renderer:
             _group_geoms(model, visible & static), static_xpos, static_xmat, self._origin, self._directions
         )
         self._static_layer = tuple(np.asarray(x) for x in static_hits)
+        self._camera = _CameraProjection.of(model, config)
+        self.windows = None if windows is None else self._checked_windows(windows)
+
+    def _checked_windows(self, windows: dict[int, tuple[int, int]]) -> tuple[_Window, ...]:
+        n = self.config.image_size * self.config.supersample
+        moving = {int(i): (g.kind, g.sizes[k]) for g in self._moving_groups for k, i in enumerate(g.ids)}
+        if set(windows) != set(moving):
+            raise ValueError(f"windows: expected one per moving geom {sorted(moving)}, got {sorted(windows)}")
+        checked = []
+        for geom, (rows, cols) in sorted(windows.items()):
+            if not (1 <= rows <= n and 1 <= cols <= n):
+                raise ValueError(f"windows: geom {geom}: ({rows}, {cols}) is not within 1..{n} samples per side")
+            kind, size = moving[geom]
+            checked.append(_Window(geom, kind, size, int(rows), int(cols)))
+        return tuple(checked)
+
+    def with_windows(self, windows: dict[int, tuple[int, int]]) -> Renderer:
+        """This renderer, casting each moving geom inside a window of the given size."""
+        windowed = copy.copy(self)
+        windowed.windows = self._checked_windows(windows)
+        return windowed
+
+    def fit_windows(self, geom_xpos, geom_xmat, margin: int = 2) -> dict[int, tuple[int, int]]:
+        """Window sizes that hold every moving geom's silhouette over a set of poses.
+
+        Args:
+            geom_xpos: (M, ngeom, 3) geom positions of M sample states covering the poses the
+                caller will render (for example the corners and interior of a workspace).
+            geom_xmat: (M, ngeom, 3, 3) the matching rotations.
+            margin: extra samples on each side, for poses between the samples.
+
+        Returns:
+            `{geom_id: (rows, cols)}`, capped at the ROI's samples per side.
+        """
+        n = self.config.image_size * self.config.supersample
+        xpos, xmat = np.asarray(geom_xpos, np.float64), np.asarray(geom_xmat, np.float64)
+        windows = {}
+        for group in self._moving_groups:
+            for geom, size in zip(group.ids, group.sizes, strict=True):
+                lo, hi = self._camera.bounds(_box_corners(group.kind, size), xpos[:, geom], xmat[:, geom], np)
+                first, last = np.clip(np.floor(lo), 0, n - 1), np.clip(np.floor(hi), 0, n - 1)  # inside the ROI
+                extent = np.max(last - first, axis=0) + 1 + 2 * margin  # (rows, cols)
+                windows[int(geom)] = (int(min(extent[0], n)), int(min(extent[1], n)))
+        return windows
+
+    def window_starts(self, geom_xpos, geom_xmat) -> tuple[jax.Array, jax.Array]:
+        """Top-left sample (row, col) of each window, and whether every silhouette fits its window.
+
+        Returns:
+            starts: (windows, 2) int32.
+            fits: () bool, False if some geom's projected bounding box leaves its window.
+        """
+        n = self.config.image_size * self.config.supersample
+        starts, fits = [], jnp.ones((), bool)
+        for w in self.windows:
+            lo, hi = self._camera.bounds(_box_corners(w.kind, w.size), geom_xpos[w.geom], geom_xmat[w.geom], jnp)
+            shape = jnp.array([w.rows, w.cols])
+            first = jnp.clip(jnp.floor(lo), 0, n - 1).astype(jnp.int32)  # the samples inside the ROI
+            last = jnp.clip(jnp.floor(hi), 0, n - 1).astype(jnp.int32)
+            start = jnp.clip(first - (shape - (last - first + 1)) // 2, 0, n - shape)
+            fits &= jnp.all((first >= start) & (last < start + shape))
+            starts.append(start)
+        return jnp.stack(starts).astype(jnp.int32), fits
+
+    def _windowed_layer(self, geom_xpos, geom_xmat):
+        """`observation_layer`, with each moving geom cast only inside its window."""
+        n = self.config.image_size * self.config.supersample
+        geom_id, depth, cos = (jnp.asarray(x).reshape(n, n) for x in self._static_layer)
+        directions = jnp.asarray(self._directions).reshape(n, n, 3)
+        starts, _ = self.window_starts(geom_xpos, geom_xmat)
+        for w, start in zip(self.windows, starts, strict=True):
+            rays = jax.lax.dynamic_slice(directions, (start[0], start[1], 0), (w.rows, w.cols, 3))
+            group = (_GeomGroup(w.kind, np.array([w.geom]), w.size[None]),)
+            _, hit_depth, hit_cos = _cast_groups(group, geom_xpos, geom_xmat, self._origin, rays.reshape(-1, 3))
+            window_depth = jax.lax.dynamic_update_slice(
+                jnp.full((n, n), jnp.inf), hit_depth.reshape(w.rows, w.cols), (start[0], start[1])
+            )
+            window_cos = jax.lax.dynamic_update_slice(
+                jnp.zeros((n, n)), hit_cos.reshape(w.rows, w.cols), (start[0], start[1])
+            )
+            in_front = window_depth < depth
+            geom_id = jnp.where(in_front, w.geom, geom_id)
+            cos = jnp.where(in_front, window_cos, cos)
+            depth = jnp.minimum(window_depth, depth)
+        return geom_id.ravel(), depth.ravel(), self._shade(geom_id.ravel(), cos.ravel())
 
     def _observation_rays(self):
         cfg = self.config
@@ -238,7 +403,8 @@ class Renderer:
     def frame(self, geom_xpos, geom_xmat) -> jax.Array:
         """The observation frame: the ROI in grayscale, (image_size, image_size) uint8."""
         cfg = self.config
-        _, _, shade = self.observation_layer(geom_xpos, geom_xmat)
+        layer = self.observation_layer if self.windows is None else self._windowed_layer
+        _, _, shade = layer(geom_xpos, geom_xmat)
         s, n = cfg.supersample, cfg.image_size
         image = shade.reshape(n, s, n, s).mean(axis=(1, 3))
         return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
