@@ -314,3 +314,78 @@ def test_millimetre_primitives_seen_from_afar_are_accurate():
         assert depth_error < 3e-7 and shade_error < 1e-4, (
             f"{name}: depth error {depth_error:.1e} m, shade {shade_error:.1e}"
         )
+
+
+# ----------------------------------------------------------------------------------------
+# Windowed casting: the env's observation renderer against the full cast
+# ----------------------------------------------------------------------------------------
+def coarse_task_poses(env, rng: np.random.Generator, count: int, tool_z: float | None = None):
+    """Geom poses (MuJoCo C kinematics) of random coarse-task states: the tip anywhere in the
+    workspace (up to 1 mm beyond it, as the position servo overshoots), any roll, the ring on
+    a random start position at a random yaw."""
+    model, data = env.mj_model, mujoco.MjData(env.mj_model)
+    x0, y0, x1, y1 = env.layout.workspace
+    roll_lo, roll_hi = model.jnt_range[model.joint("roll").id]
+    xpos, xmat = [], []
+    for _ in range(count):
+        data.qpos[:] = model.qpos0
+        tip = [rng.uniform(x0 - 1, x1 + 1) * 1e-3, rng.uniform(y0 - 1, y1 + 1) * 1e-3]
+        z = env.layout.tip_height * 1e-3 if tool_z is None else tool_z
+        data.qpos[env._tool_qpos] = [*tip, z, rng.uniform(roll_lo, roll_hi), 0.0, 0.0]
+        data.qpos[env._jaw_qpos] = env._jaw_open
+        ring_xy = env._position_xy[rng.integers(len(env._position_xy))]
+        yaw = rng.uniform(0, 2 * np.pi)
+        ring = env._ring_qpos
+        data.qpos[ring : ring + 7] = [*ring_xy, env._ring_z, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        mujoco.mj_kinematics(model, data)
+        xpos.append(data.geom_xpos.copy())
+        xmat.append(data.geom_xmat.reshape(-1, 3, 3).copy())
+    return np.stack(xpos).astype(np.float32), np.stack(xmat).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def windowed_and_full(env):
+    windowed = env.observation_renderer
+
+    def both(xpos, xmat):
+        return windowed.frame(xpos, xmat), env.renderer.frame(xpos, xmat), windowed.window_starts(xpos, xmat)[1]
+
+    return jax.jit(jax.vmap(both))
+
+
+def test_env_observations_cast_fewer_rays_in_windows(env):
+    windows = env.observation_renderer.windows
+    assert env.renderer.windows is None and windows is not None
+    samples = (env.config.render.image_size * env.config.render.supersample) ** 2
+    windowed_rays = sum(w.rows * w.cols for w in windows)
+    print(f"\nwindowed: {windowed_rays} ray-geom tests per frame against {len(windows) * samples} for the full cast")
+    assert windowed_rays * 5 < len(windows) * samples
+
+
+def test_windowed_frames_equal_the_full_cast(env, windowed_and_full):
+    xpos, xmat = coarse_task_poses(env, np.random.default_rng(11), 48)
+    windowed, full, fits = (np.asarray(x) for x in windowed_and_full(xpos, xmat))
+    assert fits.all()
+    np.testing.assert_array_equal(windowed, full)
+    assert (full != full[:, :1, :1]).any(axis=(1, 2)).all()  # not blank frames
+
+
+def test_window_check_flags_poses_outside_the_fitted_set(env, windowed_and_full):
+    """The tool raised 40 mm toward the camera grows beyond its windows: the check says so for
+    every frame that differs from the full cast (which is why the env's observation renderer
+    draws only the env's own states)."""
+    xpos, xmat = coarse_task_poses(env, np.random.default_rng(12), 48, tool_z=env.layout.tip_height * 1e-3 + 0.04)
+    windowed, full, fits = (np.asarray(x) for x in windowed_and_full(xpos, xmat))
+    differs = (windowed != full).any(axis=(1, 2))
+    print(f"\nraised tool: {differs.sum()} of {len(differs)} frames differ, {(~fits).sum()} flagged")
+    assert differs.any()
+    assert not (differs & fits).any()
+
+
+def test_windows_must_cover_the_moving_geoms(env):
+    windows = env.renderer.fit_windows(*coarse_task_poses(env, np.random.default_rng(13), 4))
+    first = min(windows)
+    with pytest.raises(ValueError, match="one per moving geom"):
+        env.renderer.with_windows({k: v for k, v in windows.items() if k != first})
+    with pytest.raises(ValueError, match="samples per side"):
+        env.renderer.with_windows({**windows, first: (0, 4)})
