@@ -236,7 +236,9 @@ class PegTransferEnv:
         """Physics and metrics of a new episode, before rendering."""
         qpos, setpoint, position = self.sample_start(rng)
         data = self._base_data.replace(qpos=qpos, ctrl=self.ctrl_for(setpoint, self._jaw_open))
-        data = mjx.forward(self.mjx_model, data)
+        # Poses only: `mjx.step` runs the whole forward pass from qpos and qvel (zero here)
+        # before it integrates, so the rest of `forward` would change nothing that follows.
+        data = mjx.kinematics(self.mjx_model, data)
         return data, setpoint, position
 
     def reset(self, rng: jax.Array) -> State:
