@@ -41,7 +41,9 @@ from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import geom_poses
 
 OURS = "pure-jax"
+FULL_CAST = "full-cast"
 BASELINE = "mjx.ray"
+RENDERERS = (OURS, FULL_CAST, BASELINE)
 _VISIBLE_GROUPS = (1, 1, 1, 0, 0, 0)  # geom groups 0, 1, 2: what our renderer draws
 
 # Defaults per backend: the CPU run stays within about two minutes on two cores (a compile
@@ -64,8 +66,13 @@ class EnvBenchArgs:
     """Timed rounds of `steps` calls each, alternating between the renderers; the best counts."""
     json_path: str | None = None
     """Also write the results to this JSON file."""
+    renderers: tuple[str, ...] = RENDERERS
+    """Which steps to time: ours (windowed casts), ours casting every ray at every geom, mjx.ray."""
 
     def __post_init__(self):
+        unknown = sorted(set(self.renderers) - set(RENDERERS))
+        if unknown or not self.renderers:
+            raise ValueError(f"renderers: choose from {', '.join(RENDERERS)}, got {list(self.renderers)}")
         if self.num_envs is not None and (not self.num_envs or min(self.num_envs) < 1):
             raise ValueError(f"num_envs: must be positive integers, got {list(self.num_envs)}")
         if self.steps is not None and self.steps < 1:
@@ -87,6 +94,7 @@ def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
     parser.add_argument("--steps", type=int, help="timed calls per batch size (default: 10 on CPU)")
     parser.add_argument("--repeats", type=int, default=3, help="timed rounds per batch size; the best counts")
     parser.add_argument("--json", dest="json_path", metavar="PATH", help="write the results to PATH")
+    parser.add_argument("--renderers", nargs="+", default=list(RENDERERS), help=f"of {' '.join(RENDERERS)} (all)")
     ns = parser.parse_args(argv)
     try:
         return EnvBenchArgs(
@@ -94,6 +102,7 @@ def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
             steps=ns.steps,
             repeats=ns.repeats,
             json_path=ns.json_path,
+            renderers=tuple(ns.renderers),
         )
     except ValueError as error:
         raise UsageError(str(error)) from error
@@ -136,6 +145,13 @@ def mjx_ray_env(env: PegTransferEnv) -> PegTransferEnv:
     baseline = copy.copy(env)
     baseline.render = render  # `_step` renders through `self.render`
     return baseline
+
+
+def full_cast_env(env: PegTransferEnv) -> PegTransferEnv:
+    """A copy of `env` whose frames cast every observation ray at every moving geom (no windows)."""
+    full = copy.copy(env)
+    full.observation_renderer = env.renderer
+    return full
 
 
 def ray_agreement(env: PegTransferEnv, data: mjx.Data) -> dict:
@@ -301,7 +317,8 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
     num_envs = args.num_envs or _DEFAULT_NUM_ENVS.get(backend, _DEFAULT_NUM_ENVS_ACCELERATOR)
     steps = args.steps or _DEFAULT_STEPS.get(backend, _DEFAULT_STEPS_ACCELERATOR)
     env = make_env(config)
-    variants = {OURS: env, BASELINE: mjx_ray_env(env)}
+    builders = {OURS: lambda: env, FULL_CAST: lambda: full_cast_env(env), BASELINE: lambda: mjx_ray_env(env)}
+    variants = {name: builders[name]() for name in RENDERERS if name in args.renderers}
     shapes = jax.eval_shape(env.reset, jax.random.key(0))  # one State, traced once
     rc = config.render
     report = {
@@ -320,6 +337,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             "image_size": rc.image_size,
             "supersample": rc.supersample,
             "rays_per_env": int(env.renderer._directions.shape[0]),
+            "windowed_ray_tests_per_env": sum(w.rows * w.cols for w in env.observation_renderer.windows or ()),
             "frame_stack": rc.frame_stack,
         },
         "steps": steps,
@@ -343,12 +361,13 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         for _ in range(args.repeats):
             for run in runs.values():
                 time_round(run)
-        # The renderers alone, on the same batch of data (the physics state ours reached).
+        # The renderers alone, on the same batch of data.
         renders: dict[str, _RenderRun] = {}
-        if OURS in runs:
+        if runs:
+            reached = next(iter(runs.values())).states.data  # the physics state the first step reached
             try:
                 for name in runs:
-                    renders[name] = compile_render(variants[name], runs[OURS].states.data)
+                    renders[name] = compile_render(variants[name], reached)
                 for _ in range(args.repeats):
                     for run in renders.values():
                         time_render_round(run, steps)
@@ -365,8 +384,8 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
                 f"  {name:<9} N={n:<6} {figures['steps_per_s']:,.0f} env-steps/s (best of {args.repeats} rounds);"
                 f" render alone {render_ms:.2f} ms per batch"
             )
-        if report["agreement"] is None and OURS in runs:
-            report["agreement"] = ray_agreement(env, jax.tree.map(lambda x: x[0], runs[OURS].states.data))
+        if report["agreement"] is None and runs:
+            report["agreement"] = ray_agreement(env, jax.tree.map(lambda x: x[0], reached))
         del runs, renders
     return report
 

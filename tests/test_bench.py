@@ -1,4 +1,4 @@
-"""`mjx-peg bench env`: a tiny run writes both renderers' figures; bad input exits 2."""
+"""`mjx-peg bench env`: a tiny run writes every renderer' figures; bad input exits 2."""
 
 import json
 
@@ -7,14 +7,14 @@ import pytest
 from mjx_peg import bench, cli
 
 
-def test_bench_env_writes_both_renderers(tmp_path, capsys):
+def test_bench_env_writes_every_renderer(tmp_path, capsys):
     path = tmp_path / "out" / "bench.json"
     status = bench.main(["env", "--num-envs", "2", "--steps", "2", "--json", str(path)])
     assert status == 0
     report = json.loads(path.read_text())
     assert report["backend"] and report["device_kind"]
     results = {r["renderer"]: r for r in report["results"]}
-    assert set(results) == {bench.OURS, bench.BASELINE}
+    assert set(results) == set(bench.RENDERERS)
     for r in results.values():
         assert r["num_envs"] == 2 and r["steps"] == 2
         assert r["steps_per_s"] > 0 and r["seconds"] > 0 and r["compile_s"] > 0
@@ -44,3 +44,8 @@ def test_bad_arguments_exit_2(argv, capsys):
 def test_bad_argument_raises_usage_error():
     with pytest.raises(cli.UsageError):
         bench.main(["env", "--steps", "-1"])
+
+
+def test_unknown_renderer_exits_2(capsys):
+    assert cli.main(["bench", "env", "--renderers", "pure-jax", "opengl"]) == 2
+    assert "opengl" in capsys.readouterr().err
