@@ -346,16 +346,14 @@ class Renderer:
             rays = jax.lax.dynamic_slice(directions, (start[0], start[1], 0), (w.rows, w.cols, 3))
             group = (_GeomGroup(w.kind, np.array([w.geom]), w.size[None]),)
             _, hit_depth, hit_cos = _cast_groups(group, geom_xpos, geom_xmat, self._origin, rays.reshape(-1, 3))
-            window_depth = jax.lax.dynamic_update_slice(
-                jnp.full((n, n), jnp.inf), hit_depth.reshape(w.rows, w.cols), (start[0], start[1])
-            )
-            window_cos = jax.lax.dynamic_update_slice(
-                jnp.zeros((n, n)), hit_cos.reshape(w.rows, w.cols), (start[0], start[1])
-            )
-            in_front = window_depth < depth
-            geom_id = jnp.where(in_front, w.geom, geom_id)
-            cos = jnp.where(in_front, window_cos, cos)
-            depth = jnp.minimum(window_depth, depth)
+            # Composite inside the window only: read its part of the layer, write it back.
+            corner, shape = (start[0], start[1]), (w.rows, w.cols)
+            old_id, old_depth, old_cos = (jax.lax.dynamic_slice(x, corner, shape) for x in (geom_id, depth, cos))
+            hit_depth, hit_cos = hit_depth.reshape(shape), hit_cos.reshape(shape)
+            in_front = hit_depth < old_depth
+            geom_id = jax.lax.dynamic_update_slice(geom_id, jnp.where(in_front, w.geom, old_id), corner)
+            depth = jax.lax.dynamic_update_slice(depth, jnp.minimum(hit_depth, old_depth), corner)
+            cos = jax.lax.dynamic_update_slice(cos, jnp.where(in_front, hit_cos, old_cos), corner)
         return geom_id.ravel(), depth.ravel(), self._shade(geom_id.ravel(), cos.ravel())
 
     def _observation_rays(self):

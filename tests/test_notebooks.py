@@ -61,7 +61,7 @@ def test_notebook_parameters_point_at_a_shipped_checkpoint():
     relative = json.loads(checkpoint.split("=", 1)[1].split("#")[0].strip())
     shipped = (NOTEBOOK.parent / relative).resolve()
     assert (shipped / "policy" / "policy.json").is_file(), shipped
-    assert (shipped / "episodes.csv").is_file(), shipped
+    assert any((shipped / name).is_file() for name in ("episodes.csv", "episodes.csv.gz")), shipped
 
 
 def test_notebook_evaluates_the_checkpoint_and_draws_its_figures(notebook_job):

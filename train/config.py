@@ -182,7 +182,7 @@ PRESETS: dict[str, TrainConfig] = {
     "gpu": TrainConfig(
         num_envs=2048,
         rollout_steps=8,
-        total_env_steps=3_600_000,
+        total_env_steps=5_000_000,
         replay_ratio=1 / 64,
         buffer_size=1_000_000,
         learning_starts=50_000,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import gzip
 import json
 import pathlib
 
@@ -93,11 +94,15 @@ def final_frames(policy: Policy, seed: int = 0, positions: tuple[int, ...] | Non
 
 
 def read_episodes(run_dir: str | pathlib.Path) -> dict[str, np.ndarray]:
-    """A run's `episodes.csv` as columns (episode, return, length, success, position, ...)."""
+    """A run's `episodes.csv` (or `episodes.csv.gz`, as shipped checkpoints keep it) as columns
+    (episode, return, length, success, position, ...)."""
     path = pathlib.Path(run_dir) / "episodes.csv"
+    if not path.is_file() and path.with_suffix(".csv.gz").is_file():
+        path = path.with_suffix(".csv.gz")
     if not path.is_file():
         raise FileNotFoundError(f"run {run_dir}: no episodes.csv")
-    with path.open(newline="") as f:
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "rt", newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows:
         raise ValueError(f"{path}: no episodes")
