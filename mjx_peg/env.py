@@ -98,7 +98,8 @@ class PegTransferEnv:
                 self.mj_model.opt.disableflags |= int(getattr(mujoco.mjtDisableBit, flag))
             self.mj_model.geom_contype[:] = 0
             self.mj_model.geom_conaffinity[:] = 0
-        self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+        device = jax.local_devices()[0]  # MJX would pick jax.devices()[0], which may be another process's
+        self.mjx_model = mjx.put_model(self.mj_model, impl="jax", device=device)
         self.renderer = Renderer(self.mj_model, config.render)
         m = self.mj_model
 
@@ -135,7 +136,7 @@ class PegTransferEnv:
         self._setpoint_high = np.array([x1 * _MM, y1 * _MM, roll_hi], dtype=np.float32)
         self._tip_height = self.layout.tip_height * _MM
         self._jaw_open = np.radians(dims.instrument.jaw_open_deg)
-        self._base_data = mjx.make_data(self.mjx_model, impl="jax")
+        self._base_data = mjx.make_data(self.mjx_model, impl="jax", device=device)
         self.observation_renderer = self.renderer
         if not config.contacts:
             # Nothing moves but the tool at its fixed height: each moving geom's silhouette

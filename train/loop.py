@@ -4,17 +4,22 @@
 `epoch(TrainState) -> (TrainState, EpochLog)` never return to Python inside an epoch: the
 rollout is a `lax.scan` over env steps, the updates a `lax.scan` over gradient steps, and
 epsilon and the target update live in the graph. Envs, their replay columns and the batch are
-sharded over all local devices along the env axis; the networks are replicated, and the loss,
-a mean over the sharded batch, makes XLA average the gradients across devices.
+sharded over all devices along the env axis (every process's, after `jax.distributed.initialize`);
+the networks are replicated, and the loss, a mean over the sharded batch, makes XLA average the
+gradients across devices. `Trainer.to_host` brings sharded results to every process.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import struct
+from jax._src import distributed as jax_distributed  # the coordination client: no public barrier
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_peg import make_env
@@ -73,11 +78,11 @@ class Trainer:
         self.config = config
         self.env = make_env(config.env)
         self.network = QNetwork(config.network, self.env.num_actions)
-        devices = list(devices if devices is not None else jax.local_devices())
+        devices = list(devices if devices is not None else jax.devices())
         if config.num_envs % len(devices):
-            raise ValueError(f"num_envs: {config.num_envs} is not divisible by the {len(devices)} local devices")
+            raise ValueError(f"num_envs: {config.num_envs} is not divisible by the {len(devices)} devices")
         if config.batch_size % len(devices):
-            raise ValueError(f"batch_size: {config.batch_size} is not divisible by the {len(devices)} local devices")
+            raise ValueError(f"batch_size: {config.batch_size} is not divisible by the {len(devices)} devices")
         self.mesh = Mesh(np.array(devices), ("data",))
         render = config.env.render
         self.replay = FrameReplay(
@@ -89,11 +94,16 @@ class Trainer:
         self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate))
         self.epsilon = optax.linear_schedule(config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps)
         self._epoch = None
-        self._evaluate = None
+        self._evaluate = {}  # num_episodes -> jitted evaluation
 
     # ---------------------------------------------------------------------------------
     # Sharding
     # ---------------------------------------------------------------------------------
+    @staticmethod
+    def to_host(tree):
+        """A pytree of (possibly sharded, possibly other processes') arrays as numpy, on every process."""
+        return jax.tree.map(lambda x: np.asarray(multihost_utils.process_allgather(x, tiled=True)), tree)
+
     def _sharding(self, axis: int | None):
         if axis is None:
             return NamedSharding(self.mesh, PartitionSpec())
@@ -145,7 +155,7 @@ class Trainer:
         rng = jax.random.PRNGKey(self.config.seed if seed is None else seed)
         shapes = jax.eval_shape(self._init, rng)
         shardings = self.state_shardings(shapes)
-        return jax.jit(self._init, out_shardings=shardings)(rng)
+        return _ready_everywhere(jax.jit(self._init, out_shardings=shardings), "init", rng)(rng)
 
     def _rollout_step(self, carry, _):
         state, replay, episode_return, rng, env_steps, params = carry
@@ -264,7 +274,8 @@ class Trainer:
         """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps."""
         if self._epoch is None:
             shardings = self.state_shardings(ts)
-            self._epoch = jax.jit(self._epoch_fn, out_shardings=(shardings, None), donate_argnums=0)
+            epoch = jax.jit(self._epoch_fn, out_shardings=(shardings, None), donate_argnums=0)
+            self._epoch = _ready_everywhere(epoch, "epoch", ts)
         return self._epoch(ts)
 
     # ---------------------------------------------------------------------------------
@@ -273,6 +284,8 @@ class Trainer:
     def _evaluate_fn(self, params, rng, num_episodes: int) -> EvalResult:
         env = self.env
         states = env.batch_reset(rng, num_episodes)
+        if num_episodes % self.mesh.size == 0:  # the episodes spread over the devices
+            states = jax.lax.with_sharding_constraint(states, jax.tree.map(lambda _: self._sharding(0), states))
         start_position = states.position
         zeros = jnp.zeros(num_episodes)
         result = (jnp.zeros(num_episodes, bool), zeros, zeros, zeros, zeros)
@@ -301,9 +314,30 @@ class Trainer:
     def evaluate(self, params, seed: int, num_episodes: int | None = None) -> EvalResult:
         """The greedy policy on `num_episodes` fresh episodes (each runs to its end)."""
         num_episodes = num_episodes or self.config.eval_envs
-        if self._evaluate is None:
-            self._evaluate = jax.jit(self._evaluate_fn, static_argnums=2)
-        return self._evaluate(params, jax.random.PRNGKey(seed), num_episodes)
+        rng = jax.random.PRNGKey(seed)
+        if num_episodes not in self._evaluate:
+            evaluate = jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
+            self._evaluate[num_episodes] = _ready_everywhere(evaluate, f"evaluate-{num_episodes}", params, rng)
+        return self._evaluate[num_episodes](params, rng)
+
+
+_BARRIER_TIMEOUT_MS = 30 * 60 * 1000
+
+
+def _ready_everywhere(jitted, name: str, *args):
+    """`jitted`, compiled for `args`; with several processes, only once every process has compiled it.
+
+    A process's first collective waits about 30 s for its peers (gloo on CPU) before it fails,
+    and compiling an epoch can take longer on a loaded host: compiling ahead of time and then
+    meeting at the coordination service's barrier (not a collective: it waits up to 30 min)
+    lets the slowest compile finish first. One process: `jitted` as is.
+    """
+    if jax.process_count() == 1:
+        return jitted
+    compiled = jitted.lower(*args).compile()
+    client = jax_distributed.global_state.client
+    client.wait_at_barrier(f"mjx-peg train: {name} compiled", timeout_in_ms=_BARRIER_TIMEOUT_MS)
+    return compiled
 
 
 def random_policy_success(trainer: Trainer, seed: int, num_episodes: int) -> float:

@@ -79,6 +79,11 @@ def run_training(
         baseline_episodes: also measure the random policy's success on this many episodes.
     """
     started = time.perf_counter()
+    if jax.process_count() > 1:
+        raise RuntimeError(
+            f"run_training: {jax.process_count()} processes; a run writes its logs, checkpoints and policy "
+            "from one process. Under jax.distributed, drive train.loop.Trainer directly (tests/test_distributed.py)"
+        )
     run_dir = pathlib.Path(run_dir)
     config = _prepare_run_dir(run_dir, config, resume)
     trainer = Trainer(config)
@@ -120,6 +125,7 @@ def run_training(
             tick = time.perf_counter()
             first_env_step = int(state.env_steps)
             state, epoch_log = trainer.epoch(state)
+            epoch_log = trainer.to_host(epoch_log)
             epoch = int(state.epoch)
             loss = float(epoch_log.loss)
             if bool(epoch_log.learning) and not math.isfinite(loss):
@@ -131,7 +137,7 @@ def run_training(
             recent_success = (recent_success + [r[6] for r in rows])[-200:]
             rate = config.steps_per_epoch / (time.perf_counter() - tick)
             if epoch % config.eval_every == 0 or epoch == last_epoch:
-                result = trainer.evaluate(state.params, seed=config.seed + 1_000_003 * epoch)
+                result = trainer.to_host(trainer.evaluate(state.params, seed=config.seed + 1_000_003 * epoch))
                 summary = eval_summary(result, config.env.start_positions)
                 record = {
                     "epoch": epoch,
