@@ -317,8 +317,8 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
     num_envs = args.num_envs or _DEFAULT_NUM_ENVS.get(backend, _DEFAULT_NUM_ENVS_ACCELERATOR)
     steps = args.steps or _DEFAULT_STEPS.get(backend, _DEFAULT_STEPS_ACCELERATOR)
     env = make_env(config)
-    builders = {OURS: lambda: env, FULL_CAST: lambda: full_cast_env(env), BASELINE: lambda: mjx_ray_env(env)}
-    variants = {name: builders[name]() for name in RENDERERS if name in args.renderers}
+    variants = {OURS: env, FULL_CAST: full_cast_env(env), BASELINE: mjx_ray_env(env)}  # shallow copies
+    variants = {name: variant for name, variant in variants.items() if name in args.renderers}
     shapes = jax.eval_shape(env.reset, jax.random.key(0))  # one State, traced once
     rc = config.render
     report = {

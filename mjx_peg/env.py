@@ -162,7 +162,8 @@ class PegTransferEnv:
             data.qpos[:] = m.qpos0
             data.qpos[self._tool_qpos] = (x, y, self._tip_height, roll, 0.0, 0.0)
             data.qpos[self._jaw_qpos] = self._jaw_open
-            data.qpos[self._ring_qpos : self._ring_qpos + 7] = (rx, ry, self._ring_z, *np.asarray(_yaw_quat(yaw)))
+            yaw_quat = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+            data.qpos[self._ring_qpos : self._ring_qpos + 7] = (rx, ry, self._ring_z, *yaw_quat)
             mujoco.mj_kinematics(m, data)
             xpos.append(data.geom_xpos.copy())
             xmat.append(data.geom_xmat.reshape(-1, 3, 3).copy())

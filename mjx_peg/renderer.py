@@ -45,6 +45,20 @@ def geom_poses(data) -> tuple[jax.Array, jax.Array]:
     return xpos, jnp.asarray(data.geom_xmat).reshape((*xpos.shape[:-1], 3, 3))
 
 
+def _fixed_camera(model: mujoco.MjModel, camera: str, height: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """World position, rotation (camera to world) and focal length (pixels) of a fixed camera."""
+    cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+    if cam_id < 0:
+        raise ValueError(f"camera: the scene has no camera named {camera!r}")
+    if model.cam_bodyid[cam_id] != 0 or model.cam_mode[cam_id] != mujoco.mjtCamLight.mjCAMLIGHT_FIXED:
+        raise ValueError(f"camera: {camera!r} must be fixed in the world frame")
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    focal = 0.5 * height / np.tan(0.5 * np.radians(model.cam_fovy[cam_id]))
+    return data.cam_xpos[cam_id].copy(), data.cam_xmat[cam_id].reshape(3, 3).copy(), float(focal)
+
+
 def camera_rays(model: mujoco.MjModel, camera: str, width: int, height: int, pixels_uv: np.ndarray):
     """Origin and unit directions (world frame) of rays through frame pixel coordinates.
 
@@ -54,17 +68,7 @@ def camera_rays(model: mujoco.MjModel, camera: str, width: int, height: int, pix
         width, height: the full frame's size in pixels.
         pixels_uv: (P, 2) continuous pixel coordinates (u right, v down; pixel centres at .5).
     """
-    cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-    if cam_id < 0:
-        raise ValueError(f"camera: the scene has no camera named {camera!r}")
-    if model.cam_bodyid[cam_id] != 0 or model.cam_mode[cam_id] != mujoco.mjtCamLight.mjCAMLIGHT_FIXED:
-        raise ValueError(f"camera: {camera!r} must be fixed in the world frame")
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    mujoco.mj_camlight(model, data)
-    origin = data.cam_xpos[cam_id].copy()
-    rotation = data.cam_xmat[cam_id].reshape(3, 3)
-    focal = 0.5 * height / np.tan(0.5 * np.radians(model.cam_fovy[cam_id]))
+    origin, rotation, focal = _fixed_camera(model, camera, height)
     x = (pixels_uv[:, 0] - 0.5 * width) / focal
     y = -(pixels_uv[:, 1] - 0.5 * height) / focal
     directions = np.stack([x, y, -np.ones_like(x)], axis=-1) @ rotation.T
@@ -197,15 +201,11 @@ class _CameraProjection:
 
     @classmethod
     def of(cls, model: mujoco.MjModel, config: RenderConfig) -> _CameraProjection:
-        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera)
-        data = mujoco.MjData(model)
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_camlight(model, data)
-        focal = 0.5 * config.frame_height / np.tan(0.5 * np.radians(model.cam_fovy[cam_id]))
+        origin, rotation, focal = _fixed_camera(model, config.camera, config.frame_height)
         return cls(
-            data.cam_xpos[cam_id].copy(),
-            data.cam_xmat[cam_id].reshape(3, 3).copy(),
-            float(focal),
+            origin,
+            rotation,
+            focal,
             (config.frame_width, config.frame_height),
             tuple(config.roi),
             config.image_size * config.supersample,
