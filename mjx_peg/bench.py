@@ -445,6 +445,7 @@ def env_main(argv: list[str]) -> int:
 
 _USAGE = """usage: mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]
        mjx-peg bench train [--preset P] [--target-success S] ...   (see --help)
+       mjx-peg bench memory [--preset P] [--verify] ...             bytes per env and transition (see --help)
        mjx-peg bench gym [...]                                      SB3 DQN against ours (see --help)"""
 
 
@@ -462,8 +463,12 @@ def main(argv: list[str]) -> int:
         from train.bench import main as train_bench_main
 
         return train_bench_main(rest)
+    if name == "memory":
+        from train.bench_memory import main as memory_bench_main
+
+        return memory_bench_main(rest)
     if name == "gym":
         from mjx_peg.bench_gym import main as gym_bench_main
 
         return gym_bench_main(rest)
-    raise UsageError(f"unknown benchmark {name!r}; choose env, train or gym")
+    raise UsageError(f"unknown benchmark {name!r}; choose env, train, memory or gym")

@@ -2,12 +2,13 @@
 
     mjx-peg train [OPTIONS]          train a policy (see `mjx-peg train --help`)
     mjx-peg eval CHECKPOINT          evaluate a checkpoint's greedy policy
-    mjx-peg bench env|train|gym      benchmarks
+    mjx-peg bench env|train|memory|gym  benchmarks
     mjx-peg scene --write            regenerate the shipped scene files
     mjx-peg teleop [OPTIONS]         interactive semi-autonomous session (see `mjx-peg teleop --help`)
     mjx-peg study run|report         the user study
 
-Every subcommand exits with status 2 and a one-line message on bad input.
+Every subcommand exits with status 2 and a one-line message on bad input. Compiled programs
+are cached on disk (`mjx_peg.compile_cache`; `MJX_PEG_COMPILE_CACHE=off` turns it off).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import sys
 SUBCOMMANDS = {
     "train": ("train.cli:train_main", "train a Double DQN policy on batched MJX envs"),
     "eval": ("train.cli:eval_main", "evaluate a checkpoint's greedy policy"),
-    "bench": ("mjx_peg.bench:main", "benchmarks: `bench env`, `bench train`, `bench gym`"),
+    "bench": ("mjx_peg.bench:main", "benchmarks: `bench env`, `bench train`, `bench memory`, `bench gym`"),
     "scene": ("mjx_peg.cli:scene_main", "regenerate or check the shipped MJCF scene files"),
     "teleop": ("teleop.cli:main", "interactive semi-autonomous session (policy + handheld controller)"),
     "study": ("teleop.study.cli:main", "the user study: `study run`, `study report`"),
@@ -72,6 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     module_name, function_name = SUBCOMMANDS[name][0].split(":")
     function = getattr(importlib.import_module(module_name), function_name)
     try:
+        if name != "scene":
+            from mjx_peg.compile_cache import enable_from_environment
+
+            enable_from_environment(default_on=name != "bench")
         return int(function(rest) or 0)
     except (UsageError, ValueError, FileNotFoundError) as error:
         print(f"mjx-peg {name}: {error}", file=sys.stderr)

@@ -125,6 +125,7 @@ SAVER = textwrap.dedent(
                  "empty": jnp.zeros((0, 3))}
         print("saving", epoch, time.perf_counter(), flush=True)
         checkpoints.save(epoch, state)
+        checkpoints.wait()
         print("saved", epoch, time.perf_counter(), flush=True)
     """
 )
@@ -170,3 +171,22 @@ def test_kill_during_a_save_leaves_the_previous_checkpoint(tmp_path):
     checkpoints.close()
     assert int(restored["epoch"]) == 3 and restored["empty"].shape == (0, 3)
     np.testing.assert_array_equal(np.asarray(restored["big"][::100_000]), 3.0)
+
+
+def test_a_save_copies_the_state_before_it_returns(tmp_path):
+    """The epoch donates its input: a background save must not read the device arrays again."""
+    checkpoints = RunCheckpoints(tmp_path / "run", keep=2)
+    state = {"big": jnp.arange(4_000_000, dtype=jnp.float32), "epoch": jnp.int32(7)}
+    checkpoints.save(7, state)
+    for leaf in state.values():
+        leaf.delete()  # what donation does to the caller's arrays
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    abstract = {
+        "big": jax.ShapeDtypeStruct((4_000_000,), jnp.float32, sharding=device),
+        "epoch": jax.ShapeDtypeStruct((), jnp.int32, sharding=device),
+    }
+    assert checkpoints.latest_epoch() == 7
+    restored = checkpoints.restore(7, abstract)
+    checkpoints.close()
+    assert int(restored["epoch"]) == 7
+    np.testing.assert_array_equal(np.asarray(restored["big"][::400_000]), np.arange(0, 4_000_000, 400_000))

@@ -92,15 +92,28 @@ class RunCheckpoints:
         self._manager = ocp.CheckpointManager(self.directory, options=options)
 
     def latest_epoch(self) -> int | None:
+        """The epoch of the newest complete checkpoint (waits for a save in progress)."""
+        self._manager.wait_until_finished()
         return self._manager.latest_step()
 
     def save(self, epoch: int, state) -> None:
-        """Saves and waits for the save to finish (orbax saves asynchronously)."""
-        self._manager.save(epoch, args=ocp.args.StandardSave(_nonempty_leaves(state)), force=True)
+        """Copies `state` to host memory, then writes it in the background.
+
+        Returns once the copy is done, so the caller may donate or overwrite `state` (the
+        training epoch donates it). A save still writing is waited for first: at most one
+        checkpoint is in flight, and orbax renames it into place only when complete.
+        """
+        self._manager.wait_until_finished()
+        on_host = jax.device_get(_nonempty_leaves(state))
+        self._manager.save(epoch, args=ocp.args.StandardSave(on_host), force=True)
+
+    def wait(self) -> None:
+        """Blocks until the save in progress (if any) is on disk."""
         self._manager.wait_until_finished()
 
     def restore(self, epoch: int, abstract_state):
         """Restores the state saved at `epoch` with the shapes and shardings of `abstract_state`."""
+        self._manager.wait_until_finished()
         leaves, treedef = jax.tree.flatten(abstract_state)
         try:
             saved = self._manager.restore(epoch, args=ocp.args.StandardRestore(_nonempty_leaves(abstract_state)))
@@ -113,7 +126,15 @@ class RunCheckpoints:
         return jax.tree.unflatten(treedef, restored)
 
     def close(self) -> None:
+        """Waits for the save in progress, then releases orbax's resources."""
+        self._manager.wait_until_finished()
         self._manager.close()
+
+    def __enter__(self) -> RunCheckpoints:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()
 
 
 def _nonempty_leaves(tree) -> dict:

@@ -11,7 +11,9 @@ gradients across devices. `Trainer.to_host` brings sharded results to every proc
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
+import time
 
 import jax
 import jax.numpy as jnp
@@ -93,6 +95,7 @@ class Trainer:
         )
         self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate))
         self.epsilon = optax.linear_schedule(config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps)
+        self._init_compiled = None
         self._epoch = None
         self._evaluate = {}  # num_episodes -> jitted evaluation
 
@@ -153,9 +156,54 @@ class Trainer:
     def init(self, seed: int | None = None) -> TrainState:
         """The initial training state, placed on the devices."""
         rng = jax.random.PRNGKey(self.config.seed if seed is None else seed)
+        if self._init_compiled is None:
+            self._init_compiled = _ready_everywhere(self._jit_init(rng), "init", rng)
+        return self._init_compiled(rng)
+
+    def _jit_init(self, rng):
+        shardings = self.state_shardings(jax.eval_shape(self._init, rng))
+        return jax.jit(self._init, out_shardings=shardings)
+
+    def _jit_epoch(self, state):
+        return jax.jit(self._epoch_fn, out_shardings=(self.state_shardings(state), None), donate_argnums=0)
+
+    def _jit_evaluate(self, num_episodes: int):
+        return jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
+
+    def compile(self, eval_episodes: int | None = None, workers: int = 3) -> dict[str, float]:
+        """Compiles `init`, `epoch` and `evaluate` ahead of time, up to `workers` at once.
+
+        Tracing is sequential (Python); XLA's compilations run in threads. Afterwards the three
+        calls run without compiling, for a state made by `init` (or restored with
+        `state_shardings`). Returns the seconds each compilation took, and "lower" for tracing.
+        """
+        eval_episodes = eval_episodes or self.config.eval_envs
+        rng = jax.random.PRNGKey(self.config.seed)
+        started = time.perf_counter()
         shapes = jax.eval_shape(self._init, rng)
-        shardings = self.state_shardings(shapes)
-        return _ready_everywhere(jax.jit(self._init, out_shardings=shardings), "init", rng)(rng)
+        abstract = jax.tree.map(
+            lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), shapes, self.state_shardings(shapes)
+        )
+        lowered = {
+            "init": self._jit_init(rng).lower(rng),
+            "epoch": self._jit_epoch(shapes).lower(abstract),
+            f"evaluate-{eval_episodes}": self._jit_evaluate(eval_episodes).lower(abstract.params, rng),
+        }
+        seconds = {"lower": time.perf_counter() - started}
+
+        def compile_one(name):
+            tick = time.perf_counter()
+            compiled = lowered[name].compile()
+            seconds[name] = time.perf_counter() - tick
+            return compiled
+
+        with concurrent.futures.ThreadPoolExecutor(max(1, workers)) as pool:
+            compiled = dict(zip(lowered, pool.map(compile_one, lowered), strict=True))
+        _barrier("compiled ahead")
+        self._init_compiled = compiled["init"]
+        self._epoch = compiled["epoch"]
+        self._evaluate[eval_episodes] = compiled[f"evaluate-{eval_episodes}"]
+        return seconds
 
     def _rollout_step(self, carry, _):
         state, replay, episode_return, rng, env_steps, params = carry
@@ -273,9 +321,7 @@ class Trainer:
     def epoch(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
         """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps."""
         if self._epoch is None:
-            shardings = self.state_shardings(ts)
-            epoch = jax.jit(self._epoch_fn, out_shardings=(shardings, None), donate_argnums=0)
-            self._epoch = _ready_everywhere(epoch, "epoch", ts)
+            self._epoch = _ready_everywhere(self._jit_epoch(ts), "epoch", ts)
         return self._epoch(ts)
 
     # ---------------------------------------------------------------------------------
@@ -316,7 +362,7 @@ class Trainer:
         num_episodes = num_episodes or self.config.eval_envs
         rng = jax.random.PRNGKey(seed)
         if num_episodes not in self._evaluate:
-            evaluate = jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
+            evaluate = self._jit_evaluate(num_episodes)
             self._evaluate[num_episodes] = _ready_everywhere(evaluate, f"evaluate-{num_episodes}", params, rng)
         return self._evaluate[num_episodes](params, rng)
 
@@ -335,9 +381,15 @@ def _ready_everywhere(jitted, name: str, *args):
     if jax.process_count() == 1:
         return jitted
     compiled = jitted.lower(*args).compile()
-    client = jax_distributed.global_state.client
-    client.wait_at_barrier(f"mjx-peg train: {name} compiled", timeout_in_ms=_BARRIER_TIMEOUT_MS)
+    _barrier(f"{name} compiled")
     return compiled
+
+
+def _barrier(name: str) -> None:
+    """With several processes, waits at the coordination service's barrier `name`."""
+    if jax.process_count() > 1:
+        client = jax_distributed.global_state.client
+        client.wait_at_barrier(f"mjx-peg train: {name}", timeout_in_ms=_BARRIER_TIMEOUT_MS)
 
 
 def random_policy_success(trainer: Trainer, seed: int, num_episodes: int) -> float:

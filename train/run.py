@@ -43,6 +43,8 @@ class RunResult:
     env_steps: int
     wall_seconds: float
     epochs: int
+    compile_seconds: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Seconds of `Trainer.compile`: "lower" (tracing) and each program's XLA compilation."""
 
 
 def _prepare_run_dir(run_dir: pathlib.Path, config: TrainConfig, resume: bool) -> TrainConfig:
@@ -87,93 +89,99 @@ def run_training(
     run_dir = pathlib.Path(run_dir)
     config = _prepare_run_dir(run_dir, config, resume)
     trainer = Trainer(config)
-    checkpoints = RunCheckpoints(run_dir, config.keep_checkpoints)
-    state = trainer.init()
-    resume_epoch = checkpoints.latest_epoch() if resume else None
-    if resume and resume_epoch is None:
-        raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
-    if resume_epoch is not None:
-        abstract = jax.tree.map(
-            lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), state, trainer.state_shardings(state)
+    compile_seconds = trainer.compile(config.eval_envs)
+    with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints:  # waits for the last save
+        state = trainer.init()
+        resume_epoch = checkpoints.latest_epoch() if resume else None
+        if resume and resume_epoch is None:
+            raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
+        if resume_epoch is not None:
+            abstract = jax.tree.map(
+                lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), state, trainer.state_shardings(state)
+            )
+            state = checkpoints.restore(resume_epoch, abstract)
+        log = RunLog(run_dir, resume_epoch)
+        print(
+            f"mjx-peg train: {config.num_envs} envs on {len(trainer.mesh.devices.ravel())} {jax.default_backend()} "
+            f"device(s); replay {trainer.replay.capacity} transitions x {trainer.replay.bytes_per_transition()} B "
+            f"= {trainer.replay.capacity * trainer.replay.bytes_per_transition() / 2**20:.1f} MiB; "
+            f"{config.num_epochs} epochs of {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
+            "gradient steps",
+            flush=True,
         )
-        state = checkpoints.restore(resume_epoch, abstract)
-    log = RunLog(run_dir, resume_epoch)
-    print(
-        f"mjx-peg train: {config.num_envs} envs on {len(trainer.mesh.devices.ravel())} {jax.default_backend()} "
-        f"device(s); replay {trainer.replay.capacity} transitions x {trainer.replay.bytes_per_transition()} B "
-        f"= {trainer.replay.capacity * trainer.replay.bytes_per_transition() / 2**20:.1f} MiB; "
-        f"{config.num_epochs} epochs of {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
-        "gradient steps",
-        flush=True,
-    )
-    last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
-    summary: dict = {}
-    epoch = int(state.epoch)
-    best_success = _best_success(run_dir / BEST_POLICY_DIR)
-    recent_success: list[int] = []
-    with Progress(
-        TextColumn("[bold]train"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} epochs"),
-        TextColumn("{task.fields[rate]:>8.0f} env-steps/s"),
-        TextColumn("success {task.fields[success]:>5.1%} (train) {task.fields[greedy]} (greedy)"),
-        TimeElapsedColumn(),
-        disable=not progress,
-    ) as bar:
-        task = bar.add_task("train", total=last_epoch, completed=epoch, rate=0.0, success=0.0, greedy="-")
-        while epoch < last_epoch:
-            tick = time.perf_counter()
-            first_env_step = int(state.env_steps)
-            state, epoch_log = trainer.epoch(state)
-            epoch_log = trainer.to_host(epoch_log)
-            epoch = int(state.epoch)
-            loss = float(epoch_log.loss)
-            if bool(epoch_log.learning) and not math.isfinite(loss):
-                raise TrainingError(
-                    f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
-                    f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
-                )
-            rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
-            recent_success = (recent_success + [r[6] for r in rows])[-200:]
-            rate = config.steps_per_epoch / (time.perf_counter() - tick)
-            if epoch % config.eval_every == 0 or epoch == last_epoch:
-                result = trainer.to_host(trainer.evaluate(state.params, seed=config.seed + 1_000_003 * epoch))
-                summary = eval_summary(result, config.env.start_positions)
-                record = {
-                    "epoch": epoch,
-                    "env_steps": int(state.env_steps),
-                    "grad_steps": int(state.grad_steps),
-                    "loss": loss,
-                    "epsilon": float(epoch_log.epsilon),
-                    "wall_seconds": time.perf_counter() - started,
-                    **summary,
-                }
-                log.evaluation(record)
-                metadata = {k: record[k] for k in record if k != "per_position"}
-                export_policy(run_dir / "policy", state.params, config, metadata)
-                if summary["success_rate"] > best_success:
-                    best_success = summary["success_rate"]
-                    export_policy(run_dir / BEST_POLICY_DIR, state.params, config, metadata)
-                bar.update(task, greedy=f"{summary['success_rate']:.1%}")
-                bar.console.print(
-                    f"epoch {epoch}/{last_epoch}: {int(state.env_steps)} env steps, {rate:,.0f} env-steps/s, "
-                    f"loss {loss:.4f}, greedy success {summary['success_rate']:.1%}, "
-                    f"length {summary['mean_length']:.1f}, d {summary['final_distance_mm']:.1f} mm, "
-                    f"angle {summary['final_angle_deg']:.1f} deg, {time.perf_counter() - started:.0f} s",
-                    highlight=False,
-                )
-                if summary["success_rate"] >= config.stop_at_success:
-                    epoch = last_epoch = epoch  # stop here
-            if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
-                checkpoints.save(epoch, state)
-            bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
-            if summary and summary["success_rate"] >= config.stop_at_success:
-                break
-    if checkpoints.latest_epoch() != epoch:
-        checkpoints.save(epoch, state)
-    checkpoints.close()
-    log.close()
+        print(
+            f"ready in {time.perf_counter() - started:.1f} s; compiling (threads): "
+            + ", ".join(f"{name} {seconds:.1f} s" for name, seconds in compile_seconds.items()),
+            flush=True,
+        )
+        last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
+        summary: dict = {}
+        epoch = int(state.epoch)
+        best_success = _best_success(run_dir / BEST_POLICY_DIR)
+        recent_success: list[int] = []
+        with Progress(
+            TextColumn("[bold]train"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} epochs"),
+            TextColumn("{task.fields[rate]:>8.0f} env-steps/s"),
+            TextColumn("success {task.fields[success]:>5.1%} (train) {task.fields[greedy]} (greedy)"),
+            TimeElapsedColumn(),
+            disable=not progress,
+        ) as bar:
+            task = bar.add_task("train", total=last_epoch, completed=epoch, rate=0.0, success=0.0, greedy="-")
+            while epoch < last_epoch:
+                tick = time.perf_counter()
+                first_env_step = int(state.env_steps)
+                state, epoch_log = trainer.epoch(state)
+                epoch_log = trainer.to_host(epoch_log)
+                epoch = int(state.epoch)
+                loss = float(epoch_log.loss)
+                if bool(epoch_log.learning) and not math.isfinite(loss):
+                    raise TrainingError(
+                        f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
+                        f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
+                    )
+                rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
+                recent_success = (recent_success + [r[6] for r in rows])[-200:]
+                rate = config.steps_per_epoch / (time.perf_counter() - tick)
+                if epoch % config.eval_every == 0 or epoch == last_epoch:
+                    result = trainer.to_host(trainer.evaluate(state.params, seed=config.seed + 1_000_003 * epoch))
+                    summary = eval_summary(result, config.env.start_positions)
+                    record = {
+                        "epoch": epoch,
+                        "env_steps": int(state.env_steps),
+                        "grad_steps": int(state.grad_steps),
+                        "loss": loss,
+                        "epsilon": float(epoch_log.epsilon),
+                        "wall_seconds": time.perf_counter() - started,
+                        **summary,
+                    }
+                    log.evaluation(record)
+                    metadata = {k: record[k] for k in record if k != "per_position"}
+                    export_policy(run_dir / "policy", state.params, config, metadata)
+                    if summary["success_rate"] > best_success:
+                        best_success = summary["success_rate"]
+                        export_policy(run_dir / BEST_POLICY_DIR, state.params, config, metadata)
+                    bar.update(task, greedy=f"{summary['success_rate']:.1%}")
+                    bar.console.print(
+                        f"epoch {epoch}/{last_epoch}: {int(state.env_steps)} env steps, {rate:,.0f} env-steps/s, "
+                        f"loss {loss:.4f}, greedy success {summary['success_rate']:.1%}, "
+                        f"length {summary['mean_length']:.1f}, d {summary['final_distance_mm']:.1f} mm, "
+                        f"angle {summary['final_angle_deg']:.1f} deg, {time.perf_counter() - started:.0f} s",
+                        highlight=False,
+                    )
+                    if summary["success_rate"] >= config.stop_at_success:
+                        epoch = last_epoch = epoch  # stop here
+                if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
+                    checkpoints.save(epoch, state)
+                bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
+                if summary and summary["success_rate"] >= config.stop_at_success:
+                    break
+        if checkpoints.latest_epoch() != epoch:
+            checkpoints.save(epoch, state)
+        log.close()
     random_success = None
     if baseline_episodes:
         random_success = random_policy_success(trainer, config.seed + 7, baseline_episodes)
-    return RunResult(run_dir, summary, random_success, int(state.env_steps), time.perf_counter() - started, epoch)
+    wall_seconds = time.perf_counter() - started
+    return RunResult(run_dir, summary, random_success, int(state.env_steps), wall_seconds, epoch, compile_seconds)
