@@ -27,7 +27,8 @@ def test_tiny_preset_predictions_are_checked_by_running_them(tmp_path, capsys):
     config = PRESETS["tiny"]
     assert epoch["bytes_per_transition"] == 64 * 64 + 14
     assert epoch["replay_bytes"] == epoch["buffer_size"] * epoch["bytes_per_transition"] + 8  # + write index, count
-    assert epoch["buffer_size"] == FrameReplay(config.buffer_size, config.num_envs, (64, 64), 4).capacity
+    replay = FrameReplay(config.buffer_size, config.num_envs, (64, 64), 4)
+    assert epoch["buffer_size"] == replay.steps_per_env * config.num_envs
     assert report["largest_buffer_size"] % config.num_envs == 0
     assert report["verify_env"] == {"num_envs": largest, "ran": True, "peak_bytes_in_use": None}  # CPU: no stats
     assert report["verify_buffer"]["ran"] and report["verify_buffer"]["buffer_size"] == report["largest_buffer_size"]

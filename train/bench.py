@@ -91,6 +91,7 @@ def main(argv: list[str]) -> int:
         "final_success": result.final_eval.get("success_rate"),
         "random_success": result.random_success,
         "wall_seconds": wall,
+        "compile_seconds": result.compile_seconds,
         "env_steps": result.env_steps,
         "env_steps_per_s_learning_overall": learning_rate,
         "env_steps_per_s_learning_steady": steady,

@@ -124,7 +124,7 @@ def epoch_bytes(config: TrainConfig) -> dict:
     replay_bytes = tree_bytes(shapes.replay)
     return {
         "num_envs": config.num_envs,
-        "buffer_size": trainer.replay.capacity,
+        "buffer_size": trainer.replay.steps_per_env * trainer.replay.num_envs,  # transitions stored
         "bytes_per_transition": trainer.replay.bytes_per_transition(),
         "replay_bytes": replay_bytes,
         "epoch_peak_bytes": program.peak,
