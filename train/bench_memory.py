@@ -88,8 +88,13 @@ def device_memory_bytes(memory_gb: float | None) -> tuple[int, str]:
     return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")), "physical memory"
 
 
+def _jit_env_step(env):
+    """The batched env step as training runs it: jitted, its states donated."""
+    return jax.jit(lambda states, actions: jax.vmap(env._step)(states, actions), donate_argnums=0)
+
+
 def _env_step_program(env, num_envs: int):
-    step = jax.jit(lambda states, actions: jax.vmap(env._step)(states, actions), donate_argnums=0)
+    step = _jit_env_step(env)
     states = jax.eval_shape(functools.partial(env.batch_reset, num_envs=num_envs), jax.random.PRNGKey(0))
     actions = jax.ShapeDtypeStruct((num_envs,), np.int32)
     return step, states, actions
@@ -97,17 +102,16 @@ def _env_step_program(env, num_envs: int):
 
 def env_step_line(env, probe_envs: tuple[int, int]) -> dict:
     """Peak bytes of the env step at two N: bytes per env (slope) and fixed bytes (intercept)."""
-    peaks, state_bytes = [], []
+    peaks = []
     for num_envs in probe_envs:
         step, states, actions = _env_step_program(env, num_envs)
         peaks.append(ProgramBytes.of(step.lower(states, actions).compile()).peak)
-        state_bytes.append(tree_bytes(states))
     (n0, n1), (p0, p1) = probe_envs, peaks
     per_env = (p1 - p0) / (n1 - n0)
     return {
         "probe_envs": list(probe_envs),
         "probe_peak_bytes": peaks,
-        "state_bytes_per_env": state_bytes[1] / n1,
+        "state_bytes_per_env": tree_bytes(states) / n1,
         "peak_bytes_per_env": per_env,
         "fixed_bytes": p0 - per_env * n0,
     }
@@ -140,7 +144,7 @@ def _round_down(value: float, multiple: int) -> int:
 
 def verify_env(env, num_envs: int) -> dict:
     """Resets and steps `num_envs` envs once; the allocator's peak, or the error."""
-    step = jax.jit(lambda states, actions: jax.vmap(env._step)(states, actions), donate_argnums=0)
+    step = _jit_env_step(env)
     try:
         states = jax.jit(env.batch_reset, static_argnums=1)(jax.random.PRNGKey(0), num_envs)
         states = jax.block_until_ready(step(states, np.zeros(num_envs, np.int32)))

@@ -157,12 +157,12 @@ class Trainer:
         """The initial training state, placed on the devices."""
         rng = jax.random.PRNGKey(self.config.seed if seed is None else seed)
         if self._init_compiled is None:
-            self._init_compiled = _ready_everywhere(self._jit_init(rng), "init", rng)
+            jitted = self._jit_init(jax.eval_shape(self._init, rng))
+            self._init_compiled = _ready_everywhere(jitted, "init", rng)
         return self._init_compiled(rng)
 
-    def _jit_init(self, rng):
-        shardings = self.state_shardings(jax.eval_shape(self._init, rng))
-        return jax.jit(self._init, out_shardings=shardings)
+    def _jit_init(self, shapes):
+        return jax.jit(self._init, out_shardings=self.state_shardings(shapes))
 
     def _jit_epoch(self, state):
         return jax.jit(self._epoch_fn, out_shardings=(self.state_shardings(state), None), donate_argnums=0)
@@ -185,7 +185,7 @@ class Trainer:
             lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), shapes, self.state_shardings(shapes)
         )
         lowered = {
-            "init": self._jit_init(rng).lower(rng),
+            "init": self._jit_init(shapes).lower(rng),
             "epoch": self._jit_epoch(shapes).lower(abstract),
             f"evaluate-{eval_episodes}": self._jit_evaluate(eval_episodes).lower(abstract.params, rng),
         }
