@@ -89,12 +89,12 @@ def run_training(
     run_dir = pathlib.Path(run_dir)
     config = _prepare_run_dir(run_dir, config, resume)
     trainer = Trainer(config)
-    compile_seconds = trainer.compile(config.eval_envs)
     with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints:  # waits for the last save
-        state = trainer.init()
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
             raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
+        compile_seconds = trainer.compile(config.eval_envs)
+        state = trainer.init()
         if resume_epoch is not None:
             abstract = jax.tree.map(
                 lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), state, trainer.state_shardings(state)
