@@ -18,6 +18,7 @@ from train.checkpoint import (
     POLICY_FILE,
     CheckpointError,
     RunCheckpoints,
+    _device_has_room_for,
     export_policy,
     load_policy,
     train_config_from_dict,
@@ -173,9 +174,10 @@ def test_kill_during_a_save_leaves_the_previous_checkpoint(tmp_path):
     np.testing.assert_array_equal(np.asarray(restored["big"][::100_000]), 3.0)
 
 
-def test_a_save_copies_the_state_before_it_returns(tmp_path):
+@pytest.mark.parametrize("snapshot_on_device", [False, True], ids=["copy-to-host", "snapshot-on-device"])
+def test_a_save_copies_the_state_before_it_returns(tmp_path, snapshot_on_device):
     """The epoch donates its input: a background save must not read the device arrays again."""
-    checkpoints = RunCheckpoints(tmp_path / "run", keep=2)
+    checkpoints = RunCheckpoints(tmp_path / "run", keep=2, snapshot_on_device=snapshot_on_device)
     state = {"big": jnp.arange(4_000_000, dtype=jnp.float32), "epoch": jnp.int32(7)}
     checkpoints.save(7, state)
     for leaf in state.values():
@@ -190,3 +192,9 @@ def test_a_save_copies_the_state_before_it_returns(tmp_path):
     checkpoints.close()
     assert int(restored["epoch"]) == 7
     np.testing.assert_array_equal(np.asarray(restored["big"][::400_000]), np.arange(0, 4_000_000, 400_000))
+
+
+def test_a_cpu_state_is_copied_to_host_memory_not_snapshot_on_the_device():
+    """On CPU the device's memory is the host's: the automatic choice copies to host at once."""
+    leaves = {"0": jnp.zeros((1000,), jnp.float32)}
+    assert not _device_has_room_for(leaves)

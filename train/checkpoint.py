@@ -12,6 +12,8 @@ way, so a kill during a save leaves the previous checkpoint loadable.
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -84,36 +86,60 @@ def write_json_atomic(path: pathlib.Path, payload: dict) -> None:
 # Full training state (resume)
 # ------------------------------------------------------------------------------------
 class RunCheckpoints:
-    """Full-state checkpoints of one run, by epoch."""
+    """Full-state checkpoints of one run, by epoch.
 
-    def __init__(self, run_dir: pathlib.Path, keep: int):
+    `snapshot_on_device`: None (default) copies the state on the device when the device has
+    room for a copy and then brings it to host memory in a background thread, so `save` returns
+    at once; otherwise (and on CPU, whose memory is the host's) `save` copies to host itself.
+    True or False forces one way.
+    """
+
+    def __init__(self, run_dir: pathlib.Path, keep: int, snapshot_on_device: bool | None = None):
         self.directory = pathlib.Path(run_dir).absolute() / "checkpoints"
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
         self._manager = ocp.CheckpointManager(self.directory, options=options)
+        self._snapshot_on_device = snapshot_on_device
+        self._copier = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="checkpoint-copy")
+        self._copying: concurrent.futures.Future | None = None
 
     def latest_epoch(self) -> int | None:
         """The epoch of the newest complete checkpoint (waits for a save in progress)."""
-        self._manager.wait_until_finished()
+        self.wait()
         return self._manager.latest_step()
 
     def save(self, epoch: int, state) -> None:
-        """Copies `state` to host memory, then writes it in the background.
+        """Snapshots `state`, then writes it in the background.
 
-        Returns once the copy is done, so the caller may donate or overwrite `state` (the
-        training epoch donates it). A save still writing is waited for first: at most one
-        checkpoint is in flight, and orbax renames it into place only when complete.
+        Returns once the caller may donate or overwrite `state` (the training epoch donates
+        it): after a copy on the device (see the class), else after the copy to host memory.
+        A save still in progress is waited for first: at most one checkpoint is in flight, and
+        orbax renames it into place only when complete.
         """
-        self._manager.wait_until_finished()
-        on_host = jax.device_get(_nonempty_leaves(state))
+        self.wait()
+        leaves = _nonempty_leaves(state)
+        on_device = self._snapshot_on_device
+        if on_device is None:
+            on_device = _device_has_room_for(leaves)
+        if on_device:
+            snapshot = jax.tree.map(jnp.copy, leaves)
+            self._copying = self._copier.submit(self._write, epoch, snapshot)
+        else:
+            self._write(epoch, leaves)
+
+    def _write(self, epoch: int, leaves: dict) -> None:
+        on_host = jax.device_get(leaves)
         self._manager.save(epoch, args=ocp.args.StandardSave(on_host), force=True)
 
     def wait(self) -> None:
-        """Blocks until the save in progress (if any) is on disk."""
+        """Blocks until the save in progress (if any) is on disk; raises its error, if any."""
+        copying, self._copying = self._copying, None
+        if copying is not None:
+            copying.result()
         self._manager.wait_until_finished()
 
     def restore(self, epoch: int, abstract_state):
         """Restores the state saved at `epoch` with the shapes and shardings of `abstract_state`."""
-        self._manager.wait_until_finished()
+        self.wait()
         leaves, treedef = jax.tree.flatten(abstract_state)
         try:
             saved = self._manager.restore(epoch, args=ocp.args.StandardRestore(_nonempty_leaves(abstract_state)))
@@ -127,14 +153,35 @@ class RunCheckpoints:
 
     def close(self) -> None:
         """Waits for the save in progress, then releases orbax's resources."""
-        self._manager.wait_until_finished()
-        self._manager.close()
+        try:
+            self.wait()
+        finally:
+            self._copier.shutdown()
+            self._manager.close()
 
     def __enter__(self) -> RunCheckpoints:
         return self
 
     def __exit__(self, *exc_info) -> None:
         self.close()
+
+
+_DEVICE_MEMORY_MARGIN = 1 << 30  # bytes left free on each device after a snapshot
+
+
+def _device_has_room_for(leaves: dict) -> bool:
+    """Whether every (non-CPU) device holding `leaves` has room for a copy of its part of them."""
+    needed: collections.Counter = collections.Counter()
+    for leaf in leaves.values():
+        for shard in leaf.addressable_shards:
+            needed[shard.device] += shard.data.nbytes
+    for device, nbytes in needed.items():
+        stats = device.memory_stats() if device.platform != "cpu" else None
+        if not stats or "bytes_limit" not in stats:
+            return False
+        if stats["bytes_limit"] - stats["bytes_in_use"] < nbytes + _DEVICE_MEMORY_MARGIN:
+            return False
+    return True
 
 
 def _nonempty_leaves(tree) -> dict:

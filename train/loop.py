@@ -98,6 +98,7 @@ class Trainer:
         self._init_compiled = None
         self._epoch = None
         self._evaluate = {}  # num_episodes -> jitted evaluation
+        self._pending_evaluate = {}  # num_episodes -> future of its compilation (compile ahead)
 
     # ---------------------------------------------------------------------------------
     # Sharding
@@ -170,39 +171,57 @@ class Trainer:
     def _jit_evaluate(self, num_episodes: int):
         return jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
 
-    def compile(self, eval_episodes: int | None = None, workers: int = 3) -> dict[str, float]:
+    def compile(
+        self, eval_episodes: int | None = None, workers: int = 3, evaluate_in_background: bool = False
+    ) -> dict[str, float]:
         """Compiles `init`, `epoch` and `evaluate` ahead of time, up to `workers` at once.
 
-        Tracing is sequential (Python); XLA's compilations run in threads. Afterwards the three
-        calls run without compiling, for a state made by `init` (or restored with
-        `state_shardings`). Returns the seconds each compilation took, and "lower" for tracing.
+        Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
+        as it is traced, so it overlaps the tracing of the next. Afterwards the three calls run
+        without compiling, for a state made by `init` (or restored with `state_shardings`).
+        Returns the seconds each compilation took, and "lower" for tracing.
+
+        With `evaluate_in_background`, this returns once `init` and `epoch` are compiled: training
+        can start while the evaluation compiles, and the first `evaluate` call waits for it (its
+        seconds are added to the returned dict then).
         """
         eval_episodes = eval_episodes or self.config.eval_envs
         rng = jax.random.PRNGKey(self.config.seed)
-        started = time.perf_counter()
+        seconds = {"lower": 0.0}
+
+        def compile_one(name, lowered):
+            tick = time.perf_counter()
+            compiled = lowered.compile()
+            seconds[name] = time.perf_counter() - tick
+            return compiled
+
+        pool = concurrent.futures.ThreadPoolExecutor(max(1, workers))
+        futures = {}
+
+        def lower_and_submit(name, lower):
+            tick = time.perf_counter()
+            lowered = lower()
+            seconds["lower"] += time.perf_counter() - tick
+            futures[name] = pool.submit(compile_one, name, lowered)
+
+        tick = time.perf_counter()
         shapes = jax.eval_shape(self._init, rng)
         abstract = jax.tree.map(
             lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), shapes, self.state_shardings(shapes)
         )
-        lowered = {
-            "init": self._jit_init(shapes).lower(rng),
-            "epoch": self._jit_epoch(shapes).lower(abstract),
-            f"evaluate-{eval_episodes}": self._jit_evaluate(eval_episodes).lower(abstract.params, rng),
-        }
-        seconds = {"lower": time.perf_counter() - started}
-
-        def compile_one(name):
-            tick = time.perf_counter()
-            compiled = lowered[name].compile()
-            seconds[name] = time.perf_counter() - tick
-            return compiled
-
-        with concurrent.futures.ThreadPoolExecutor(max(1, workers)) as pool:
-            compiled = dict(zip(lowered, pool.map(compile_one, lowered), strict=True))
+        seconds["lower"] += time.perf_counter() - tick
+        evaluate_name = f"evaluate-{eval_episodes}"
+        lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))
+        lower_and_submit("epoch", lambda: self._jit_epoch(shapes).lower(abstract))
+        lower_and_submit(evaluate_name, lambda: self._jit_evaluate(eval_episodes).lower(abstract.params, rng))
+        pool.shutdown(wait=False)
+        self._init_compiled = futures["init"].result()
+        self._epoch = futures["epoch"].result()
+        if evaluate_in_background:
+            self._pending_evaluate[eval_episodes] = futures[evaluate_name]
+        else:
+            self._evaluate[eval_episodes] = futures[evaluate_name].result()
         _barrier("compiled ahead")
-        self._init_compiled = compiled["init"]
-        self._epoch = compiled["epoch"]
-        self._evaluate[eval_episodes] = compiled[f"evaluate-{eval_episodes}"]
         return seconds
 
     def _rollout_step(self, carry, _):
@@ -361,6 +380,9 @@ class Trainer:
         """The greedy policy on `num_episodes` fresh episodes (each runs to its end)."""
         num_episodes = num_episodes or self.config.eval_envs
         rng = jax.random.PRNGKey(seed)
+        if num_episodes in self._pending_evaluate:
+            self._evaluate[num_episodes] = self._pending_evaluate.pop(num_episodes).result()
+            _barrier(f"evaluate-{num_episodes} compiled")
         if num_episodes not in self._evaluate:
             evaluate = self._jit_evaluate(num_episodes)
             self._evaluate[num_episodes] = _ready_everywhere(evaluate, f"evaluate-{num_episodes}", params, rng)

@@ -93,7 +93,8 @@ def run_training(
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
             raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
-        compile_seconds = trainer.compile(config.eval_envs)
+        # Training starts while the evaluation compiles; the first evaluation waits for it.
+        compile_seconds = trainer.compile(config.eval_envs, evaluate_in_background=True)
         state = trainer.init()
         if resume_epoch is not None:
             abstract = jax.tree.map(
@@ -109,9 +110,10 @@ def run_training(
             "gradient steps",
             flush=True,
         )
+        compiled = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in dict(compile_seconds).items())
         print(
-            f"ready in {time.perf_counter() - started:.1f} s; compiling (threads): "
-            + ", ".join(f"{name} {seconds:.1f} s" for name, seconds in compile_seconds.items()),
+            f"ready in {time.perf_counter() - started:.1f} s; compiling (threads): {compiled}"
+            + ("" if f"evaluate-{config.eval_envs}" in compile_seconds else "; the evaluation still compiling"),
             flush=True,
         )
         last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
