@@ -171,19 +171,15 @@ class Trainer:
     def _jit_evaluate(self, num_episodes: int):
         return jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
 
-    def compile(
-        self, eval_episodes: int | None = None, workers: int = 3, evaluate_in_background: bool = False
-    ) -> dict[str, float]:
+    def compile(self, eval_episodes: int | None = None, workers: int = 3) -> dict[str, float]:
         """Compiles `init`, `epoch` and `evaluate` ahead of time, up to `workers` at once.
 
         Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
-        as it is traced, so it overlaps the tracing of the next. Afterwards the three calls run
+        as it is traced, so it overlaps the tracing of the next. Returns once `init` and `epoch`
+        are compiled, with the seconds each compilation took ("lower": tracing): training can
+        start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
+        it, and its seconds join the returned dict when it is done. The three calls then run
         without compiling, for a state made by `init` (or restored with `state_shardings`).
-        Returns the seconds each compilation took, and "lower" for tracing.
-
-        With `evaluate_in_background`, this returns once `init` and `epoch` are compiled: training
-        can start while the evaluation compiles, and the first `evaluate` call waits for it (its
-        seconds are added to the returned dict then).
         """
         eval_episodes = eval_episodes or self.config.eval_envs
         rng = jax.random.PRNGKey(self.config.seed)
@@ -217,10 +213,7 @@ class Trainer:
         pool.shutdown(wait=False)
         self._init_compiled = futures["init"].result()
         self._epoch = futures["epoch"].result()
-        if evaluate_in_background:
-            self._pending_evaluate[eval_episodes] = futures[evaluate_name]
-        else:
-            self._evaluate[eval_episodes] = futures[evaluate_name].result()
+        self._pending_evaluate[eval_episodes] = futures[evaluate_name]
         _barrier("compiled ahead")
         return seconds
 

@@ -93,8 +93,7 @@ def run_training(
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
             raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
-        # Training starts while the evaluation compiles; the first evaluation waits for it.
-        compile_seconds = trainer.compile(config.eval_envs, evaluate_in_background=True)
+        compile_seconds = trainer.compile(config.eval_envs)  # the evaluation's goes on in a thread
         state = trainer.init()
         if resume_epoch is not None:
             abstract = jax.tree.map(
