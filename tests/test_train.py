@@ -306,10 +306,7 @@ def test_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(
     checkpoints = RunCheckpoints(run_dir, tiny_config.keep_checkpoints)
     assert checkpoints.latest_epoch() == 2
     like = tiny_history["states"][0]
-    abstract = jax.tree.map(
-        lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), like, tiny_trainer.state_shardings(like)
-    )
-    restored = jax.device_get(checkpoints.restore(2, abstract))
+    restored = jax.device_get(checkpoints.restore(2, tiny_trainer.abstract_state(like)))
     checkpoints.close()
     # The epoch-2 state of the poisoned run is that of the tiny run and of the tiny trainer.
     assert int(restored.epoch) == 2 and int(restored.env_steps) == 32

@@ -133,6 +133,13 @@ class Trainer:
             epoch=replicated,
         )
 
+    def abstract_state(self, state: TrainState) -> TrainState:
+        """Shapes, dtypes and `state_shardings` of a state (arrays or shapes): what
+        `RunCheckpoints.restore` and ahead-of-time lowering take."""
+        return jax.tree.map(
+            lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), state, self.state_shardings(state)
+        )
+
     # ---------------------------------------------------------------------------------
     # Pure functions
     # ---------------------------------------------------------------------------------
@@ -202,9 +209,7 @@ class Trainer:
 
         tick = time.perf_counter()
         shapes = jax.eval_shape(self._init, rng)
-        abstract = jax.tree.map(
-            lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), shapes, self.state_shardings(shapes)
-        )
+        abstract = self.abstract_state(shapes)
         seconds["lower"] += time.perf_counter() - tick
         evaluate_name = f"evaluate-{eval_episodes}"
         lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))

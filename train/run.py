@@ -96,10 +96,7 @@ def run_training(
         compile_seconds = trainer.compile(config.eval_envs)  # the evaluation's goes on in a thread
         state = trainer.init()
         if resume_epoch is not None:
-            abstract = jax.tree.map(
-                lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s), state, trainer.state_shardings(state)
-            )
-            state = checkpoints.restore(resume_epoch, abstract)
+            state = checkpoints.restore(resume_epoch, trainer.abstract_state(state))
         log = RunLog(run_dir, resume_epoch)
         print(
             f"mjx-peg train: {config.num_envs} envs on {len(trainer.mesh.devices.ravel())} {jax.default_backend()} "
