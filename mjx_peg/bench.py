@@ -446,7 +446,8 @@ def env_main(argv: list[str]) -> int:
 _USAGE = """usage: mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]
        mjx-peg bench train [--preset P] [--target-success S] ...   (see --help)
        mjx-peg bench memory [--preset P] [--verify] ...             bytes per env and transition (see --help)
-       mjx-peg bench gym [...]                                      SB3 DQN against ours (see --help)"""
+       mjx-peg bench gym [...]                                      SB3 DQN against ours (see --help)
+       mjx-peg bench learner [--preset P] [--dtypes D ...] ...      gradient steps/s per network variant"""
 
 
 def main(argv: list[str]) -> int:
@@ -471,4 +472,8 @@ def main(argv: list[str]) -> int:
         from mjx_peg.bench_gym import main as gym_bench_main
 
         return gym_bench_main(rest)
-    raise UsageError(f"unknown benchmark {name!r}; choose env, train, memory or gym")
+    if name == "learner":
+        from train.bench_learner import main as learner_bench_main
+
+        return learner_bench_main(rest)
+    raise UsageError(f"unknown benchmark {name!r}; choose env, train, memory, gym or learner")

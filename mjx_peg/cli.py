@@ -2,7 +2,7 @@
 
     mjx-peg train [OPTIONS]          train a policy (see `mjx-peg train --help`)
     mjx-peg eval CHECKPOINT          evaluate a checkpoint's greedy policy
-    mjx-peg bench env|train|memory|gym  benchmarks
+    mjx-peg bench env|train|memory|gym|learner  benchmarks
     mjx-peg scene --write            regenerate the shipped scene files
     mjx-peg teleop [OPTIONS]         interactive semi-autonomous session (see `mjx-peg teleop --help`)
     mjx-peg study run|report         the user study
@@ -21,7 +21,7 @@ import sys
 SUBCOMMANDS = {
     "train": ("train.cli:train_main", "train a Double DQN policy on batched MJX envs"),
     "eval": ("train.cli:eval_main", "evaluate a checkpoint's greedy policy"),
-    "bench": ("mjx_peg.bench:main", "benchmarks: `bench env`, `bench train`, `bench memory`, `bench gym`"),
+    "bench": ("mjx_peg.bench:main", "benchmarks: `bench env|train|memory|gym|learner`"),
     "scene": ("mjx_peg.cli:scene_main", "regenerate or check the shipped MJCF scene files"),
     "teleop": ("teleop.cli:main", "interactive semi-autonomous session (policy + handheld controller)"),
     "study": ("teleop.study.cli:main", "the user study: `study run`, `study report`"),

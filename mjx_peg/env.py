@@ -143,6 +143,13 @@ class PegTransferEnv:
             # fits a window fitted over the workspace, and only those rays are cast.
             windows = self.renderer.fit_windows(*self._reachable_geom_poses())
             self.observation_renderer = self.renderer.with_windows(windows)
+        # Tracing MJX takes seconds of Python. Jitted once per env, one trace of a single env's
+        # step, reset, start draw and frame serves every program that vmaps them (the training
+        # epoch, the evaluation, the benchmarks), whatever their batch sizes.
+        self._fresh = jax.jit(self._fresh_start)
+        self._frame = jax.jit(self.observation_renderer.frame)
+        self._step = jax.jit(self._unbatched_step)
+        self._reset = jax.jit(self._unbatched_reset)
 
     def _reachable_geom_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Geom poses over the coarse task's reachable set: tip on a grid over the workspace
@@ -234,7 +241,7 @@ class PegTransferEnv:
         qpos = qpos.at[self._jaw_qpos].set(self._jaw_open)
         return qpos, jnp.stack([tip_xy[0], tip_xy[1], roll]), position.astype(jnp.int32)
 
-    def _fresh(self, rng):
+    def _fresh_start(self, rng):
         """Physics and metrics of a new episode, before rendering."""
         qpos, setpoint, position = self.sample_start(rng)
         data = self._base_data.replace(qpos=qpos, ctrl=self.ctrl_for(setpoint, self._jaw_open))
@@ -245,10 +252,13 @@ class PegTransferEnv:
 
     def reset(self, rng: jax.Array) -> State:
         """Starts an episode: random target position and yaw, random tip in region A."""
+        return self._reset(rng)
+
+    def _unbatched_reset(self, rng: jax.Array) -> State:
         rng, start = jax.random.split(rng)
         data, setpoint, position = self._fresh(start)
         d, angle, side = self.measure_grasp(data)
-        frame = self.render(data)
+        frame = self._frame(*geom_poses(data))
         false = jnp.zeros((), bool)
         return State(
             data=data,
@@ -281,7 +291,7 @@ class PegTransferEnv:
         data, _ = jax.lax.scan(substep, data, None, length=self.config.substeps)
         return data, setpoint
 
-    def _step(self, state: State, action) -> State:
+    def _unbatched_step(self, state: State, action) -> State:
         cfg = self.config
         stepped_data, stepped_setpoint = self._advance(state, action)
         rng, start = jax.random.split(state.rng)
@@ -299,7 +309,7 @@ class PegTransferEnv:
         success = (d <= cfg.success_distance_mm) & (angle <= cfg.success_angle_deg)
         terminated = ~reset & success
         truncated = ~reset & ~success & (step_count >= cfg.max_steps)
-        frame = self.render(data)
+        frame = self._frame(*geom_poses(data))
         pushed = jnp.concatenate([state.obs[..., 1:], frame[..., None]], axis=-1)
         fresh_obs = jnp.repeat(frame[..., None], cfg.render.frame_stack, axis=-1)
         return State(

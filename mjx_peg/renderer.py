@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -74,6 +75,14 @@ def camera_rays(model: mujoco.MjModel, camera: str, width: int, height: int, pix
     directions = np.stack([x, y, -np.ones_like(x)], axis=-1) @ rotation.T
     directions /= np.linalg.norm(directions, axis=-1, keepdims=True)
     return origin.astype(np.float32), directions.astype(np.float32)
+
+
+def _host_device():
+    """The CPU device, where the backend has one (None: JAX's default device)."""
+    try:
+        return jax.local_devices(backend="cpu")[0]
+    except RuntimeError:
+        return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,9 +277,10 @@ class Renderer:
         mujoco.mj_kinematics(model, data)
         static_xpos = np.asarray(data.geom_xpos, np.float32)
         static_xmat = np.asarray(data.geom_xmat, np.float32).reshape(-1, 3, 3)
-        static_hits = _cast_groups(
-            _group_geoms(model, visible & static), static_xpos, static_xmat, self._origin, self._directions
-        )
+        # One compiled call on the host, not a hundred eager ops (each a compilation on a GPU).
+        cast_static = jax.jit(functools.partial(_cast_groups, _group_geoms(model, visible & static)))
+        with jax.default_device(_host_device()):
+            static_hits = cast_static(static_xpos, static_xmat, self._origin, self._directions)
         self._static_layer = tuple(np.asarray(x) for x in static_hits)
         self._camera = _CameraProjection.of(model, config)
         self.windows = None if windows is None else self._checked_windows(windows)

@@ -49,3 +49,19 @@ def test_bad_argument_raises_usage_error():
 def test_unknown_renderer_exits_2(capsys):
     assert cli.main(["bench", "env", "--renderers", "pure-jax", "opengl"]) == 2
     assert "opengl" in capsys.readouterr().err
+
+
+def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
+    path = tmp_path / "train.json"
+    argv = ["bench", "train", "--preset", "tiny", "--target-success", "0", "--seed", "3"]
+    assert cli.main([*argv, "--run-dir", str(tmp_path), "--json-out", str(path)]) == 0
+    report = json.loads(path.read_text())
+    evals = [json.loads(line) for line in (tmp_path / "run" / "eval.jsonl").read_text().splitlines()]
+    assert report["seed"] == 3 and json.loads((tmp_path / "run" / "config.json").read_text())["seed"] == 3
+    # A target of 0 is reached by the first evaluation, which also stops the run.
+    assert len(evals) == 1 and report["seconds_to_target"] == evals[0]["wall_seconds"]
+    assert report["env_steps_to_target"] == evals[0]["env_steps"] == report["env_steps"]
+    assert 0 < report["seconds_to_target"] <= report["wall_seconds"]
+    assert 0.0 <= report["random_success"] <= 1.0 and report["env_steps_per_s_env_only"] > 0
+    assert {"lower", "init", "epoch"} <= set(report["compile_seconds"])
+    assert "seconds_to_target" in capsys.readouterr().out

@@ -166,6 +166,26 @@ def test_random_policy_success_is_a_rate(tiny_config, tiny_trainer):
     assert rate * tiny_config.eval_envs == pytest.approx(round(rate * tiny_config.eval_envs))
 
 
+def test_epsilon_one_is_the_random_policy_on_the_same_program(tiny_config, tiny_trainer, tiny_history):
+    trained, initial = tiny_history["states"][3].params, tiny_history["states"][0].params
+    greedy = jax.device_get(tiny_trainer.evaluate(trained, seed=5))
+    compiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, seconds, **_: compiles.append(event) if event.endswith("backend_compile_duration") else None
+    )
+    assert tree_equal(jax.device_get(tiny_trainer.evaluate(trained, seed=5, epsilon=0.0)), greedy)
+    random_a = jax.device_get(tiny_trainer.evaluate(trained, seed=5, epsilon=1.0))
+    random_b = jax.device_get(tiny_trainer.evaluate(initial, seed=5, epsilon=1.0))
+    assert tree_equal(random_a, random_b)  # the network's values choose no action
+    np.testing.assert_array_equal(random_a.position, greedy.position)  # the same start states
+    assert not np.array_equal(random_a.final_distance_mm, greedy.final_distance_mm)
+    rate = random_policy_success(tiny_trainer, seed=5, num_episodes=tiny_config.eval_envs, params=initial)
+    assert rate == pytest.approx(float(np.mean(random_a.success)))
+    assert compiles == []  # every call above ran the one compiled evaluation of eval_envs episodes
+    jax.jit(lambda x: 3.0 * x + 1.0)(np.arange(3.0))
+    assert compiles  # and the listener does see a compilation
+
+
 # ------------------------------------------------------------------------------------
 # (b) Learning on a small budget
 # ------------------------------------------------------------------------------------
@@ -197,7 +217,7 @@ LEARNING_JOB = textwrap.dedent(
 
     config = train_config_from_dict(json.loads(sys.argv[1]))
     run_dir = pathlib.Path(sys.argv[2]) / "run"
-    result = run_training(config, run_dir, progress=False, baseline_episodes=config.eval_envs)
+    result = run_training(config, run_dir, progress=False, random_baseline=True)
     curve = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
     best = json.loads((run_dir / "best_policy" / "policy.json").read_text())["metadata"]
     print("RESULT " + json.dumps({

@@ -29,6 +29,8 @@ class TrainBenchCommand:
     """Greedy success rate to reach (evaluated every `eval_every` epochs)."""
     total_env_steps: int | None = None
     """Override the preset's budget of env steps."""
+    seed: int | None = None
+    """Override the preset's seed."""
     run_dir: str | None = None
     """Run folder (default: a fresh temporary folder)."""
     json_out: str | None = None
@@ -64,10 +66,12 @@ def main(argv: list[str]) -> int:
     config = dataclasses.replace(PRESETS[command.preset], stop_at_success=command.target_success)
     if command.total_env_steps:
         config = dataclasses.replace(config, total_env_steps=command.total_env_steps)
+    if command.seed is not None:
+        config = dataclasses.replace(config, seed=command.seed)
     run_dir = pathlib.Path(command.run_dir or tempfile.mkdtemp(prefix="mjx-peg-bench-")) / "run"
     device = jax.devices()[0]
     started = time.perf_counter()
-    result = run_training(config, run_dir, progress=False, baseline_episodes=1024)
+    result = run_training(config, run_dir, progress=False, random_baseline=True)
     wall = time.perf_counter() - started
     evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines() if line.strip()]
     reached = next((e for e in evals if e["success_rate"] >= command.target_success), None)
@@ -84,6 +88,7 @@ def main(argv: list[str]) -> int:
     report = {
         "device": f"{device.platform}:{device.device_kind}",
         "preset": command.preset,
+        "seed": config.seed,
         "num_envs": config.num_envs,
         "target_success": command.target_success,
         "seconds_to_target": reached["wall_seconds"] if reached else None,

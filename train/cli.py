@@ -69,7 +69,7 @@ def train_main(argv: list[str]) -> int:
         description="Train a Double DQN policy. Presets: " + ", ".join(PRESETS),
     )
     try:
-        result = run_training(command.config, command.run_dir, resume=command.resume, baseline_episodes=256)
+        result = run_training(command.config, command.run_dir, resume=command.resume, random_baseline=True)
     except (FileExistsError, FileNotFoundError) as error:
         raise UsageError(str(error)) from None
     except TrainingError as error:
@@ -81,7 +81,7 @@ def train_main(argv: list[str]) -> int:
     if result.final_eval:
         print("greedy policy (final evaluation):")
         print(format_eval_table(result.final_eval))
-        print(f"random policy success rate: {result.random_success:.1%} (256 episodes)")
+        print(f"random policy success rate: {result.random_success:.1%} ({result.random_episodes} episodes)")
         print(f"greedy policy success rate: {result.final_eval['success_rate']:.1%}")
     print(f"policy: {result.run_dir / 'policy'}")
     return 0

@@ -12,6 +12,10 @@ def _require(condition: bool, field: str, message: str) -> None:
         raise ValueError(f"{field}: {message}")
 
 
+NETWORK_DTYPES = ("float32", "bfloat16")
+CONV_IMPLS = ("direct", "space_to_depth")
+
+
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:
     """The Q-network: a Nature-DQN-like convolutional torso and a linear head."""
@@ -24,6 +28,13 @@ class NetworkConfig:
     """Stride of each convolution."""
     hidden: int = 512
     """Width of the dense layer after the torso."""
+    dtype: str = "float32"
+    """Compute dtype of the layers: "float32" or "bfloat16" (mixed precision). Parameters,
+    gradients and the returned action values stay float32."""
+    conv_impl: str = "direct"
+    """How a strided convolution is computed: "direct", or "space_to_depth" (the input's
+    stride x stride blocks become channels and the convolution runs at stride 1). The same
+    function and parameters; where the stride does not divide the kernel, "direct" is used."""
 
     def __post_init__(self):
         n = len(self.conv_features)
@@ -34,6 +45,8 @@ class NetworkConfig:
         _require(all(k > 0 for k in self.conv_kernels), "conv_kernels", "must be positive")
         _require(all(s > 0 for s in self.conv_strides), "conv_strides", "must be positive")
         _require(self.hidden > 0, "hidden", "must be positive")
+        _require(self.dtype in NETWORK_DTYPES, "dtype", f"{self.dtype!r}: choose one of {NETWORK_DTYPES}")
+        _require(self.conv_impl in CONV_IMPLS, "conv_impl", f"{self.conv_impl!r}: choose one of {CONV_IMPLS}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,6 +194,9 @@ PRESETS: dict[str, TrainConfig] = {
     # One GPU at scale (docs/benchmarks.md, run F3: 95% greedy success at 3.3M env steps, 87 s
     # on one H200). A buffer of 1M transitions held early exploration data and learned slower.
     "gpu": TrainConfig(
+        # Mixed precision and space-to-depth convolutions: 0.625 against 1.225 ms per gradient
+        # step on one H100 (docs/benchmarks.md, `bench learner`).
+        network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth"),
         num_envs=4096,
         rollout_steps=4,
         total_env_steps=5_000_000,
@@ -193,7 +209,7 @@ PRESETS: dict[str, TrainConfig] = {
         epsilon_decay_steps=800_000,
         eval_every=20,
         eval_envs=1024,
-        checkpoint_every=50,
+        checkpoint_every=100,  # about every 12 s; a full checkpoint copies the 1 GB replay
         stop_at_success=0.97,
     ),
     # A few seconds: for tests and smoke runs.

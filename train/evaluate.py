@@ -50,7 +50,7 @@ def evaluate_policy(policy: Policy, episodes: int = 256, seed: int = 12345) -> E
     trainer = evaluation_trainer(policy)
     result = trainer.evaluate(policy.params, seed=seed, num_episodes=episodes)
     summary = eval_summary(result, policy.env_config.start_positions)
-    baseline = random_policy_success(trainer, seed, episodes)
+    baseline = random_policy_success(trainer, seed, episodes, params=policy.params)
     return Evaluation(summary=summary, random_success=baseline, episodes=episodes, seed=seed)
 
 

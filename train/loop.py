@@ -214,7 +214,8 @@ class Trainer:
         evaluate_name = f"evaluate-{eval_episodes}"
         lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))
         lower_and_submit("epoch", lambda: self._jit_epoch(shapes).lower(abstract))
-        lower_and_submit(evaluate_name, lambda: self._jit_evaluate(eval_episodes).lower(abstract.params, rng))
+        epsilon = jax.ShapeDtypeStruct((), jnp.float32)
+        lower_and_submit(evaluate_name, lambda: self._jit_evaluate(eval_episodes).lower(abstract.params, rng, epsilon))
         pool.shutdown(wait=False)
         self._init_compiled = futures["init"].result()
         self._epoch = futures["epoch"].result()
@@ -297,6 +298,14 @@ class Trainer:
             target_params = optax.incremental_update(params, target_params, cfg.polyak_tau)
         return (params, target_params, opt_state, rng, grad_steps, replay), (loss, q_mean)
 
+    def _learn(self, params, target_params, opt_state, grad_steps, replay: ReplayState, rng):
+        """An epoch's `updates_per_epoch` gradient steps on batches sampled from `replay`:
+        `((params, target_params, opt_state, grad_steps), mean loss, mean Q)`."""
+        carry = (params, target_params, opt_state, rng, grad_steps, replay)
+        carry, (losses, q_means) = jax.lax.scan(self._update, carry, None, length=self.config.updates_per_epoch)
+        params, target_params, opt_state, _, grad_steps, _ = carry
+        return (params, target_params, opt_state, grad_steps), jnp.mean(losses), jnp.mean(q_means)
+
     def _epoch_fn(self, ts: TrainState):
         cfg = self.config
         carry = (ts.env_state, ts.replay, ts.episode_return, ts.rng, ts.env_steps, ts.params)
@@ -306,13 +315,7 @@ class Trainer:
         learning = (env_steps >= cfg.learning_starts) & (self.replay.num_transitions(replay) >= cfg.batch_size)
 
         def learn(args):
-            params, target_params, opt_state, grad_steps = args
-            update_carry = (params, target_params, opt_state, k_update, grad_steps, replay)
-            update_carry, (losses, q_means) = jax.lax.scan(
-                self._update, update_carry, None, length=cfg.updates_per_epoch
-            )
-            params, target_params, opt_state, _, grad_steps, _ = update_carry
-            return (params, target_params, opt_state, grad_steps), jnp.mean(losses), jnp.mean(q_means)
+            return self._learn(*args, replay, k_update)
 
         def wait(args):
             return args, jnp.array(jnp.nan, jnp.float32), jnp.array(jnp.nan, jnp.float32)
@@ -344,7 +347,7 @@ class Trainer:
     # ---------------------------------------------------------------------------------
     # Evaluation
     # ---------------------------------------------------------------------------------
-    def _evaluate_fn(self, params, rng, num_episodes: int) -> EvalResult:
+    def _evaluate_fn(self, params, rng, epsilon, num_episodes: int) -> EvalResult:
         env = self.env
         states = env.batch_reset(rng, num_episodes)
         if num_episodes % self.mesh.size == 0:  # the episodes spread over the devices
@@ -352,10 +355,15 @@ class Trainer:
         start_position = states.position
         zeros = jnp.zeros(num_episodes)
         result = (jnp.zeros(num_episodes, bool), zeros, zeros, zeros, zeros)
+        action_keys = jax.random.split(jax.random.fold_in(rng, 1), self.config.env.max_steps)
 
-        def body(carry, _):
+        def body(carry, key):
             states, finished, episode_return, result = carry
-            actions = jnp.argmax(self.network.apply(params, states.obs), axis=-1).astype(jnp.int32)
+            k_random, k_explore = jax.random.split(key)
+            greedy = jnp.argmax(self.network.apply(params, states.obs), axis=-1)
+            random_actions = jax.random.randint(k_random, (num_episodes,), 0, env.num_actions)
+            explore = jax.random.uniform(k_explore, (num_episodes,)) < epsilon
+            actions = jnp.where(explore, random_actions, greedy).astype(jnp.int32)
             nxt = jax.vmap(env._step)(states, actions)
             episode_return = episode_return + jnp.where(finished, 0.0, nxt.reward)
             newly = nxt.done & ~finished
@@ -370,21 +378,25 @@ class Trainer:
             return (nxt, finished | nxt.done, episode_return, result), None
 
         carry = (states, jnp.zeros(num_episodes, bool), zeros, result)
-        (_, _, _, result), _ = jax.lax.scan(body, carry, None, length=self.config.env.max_steps)
+        (_, _, _, result), _ = jax.lax.scan(body, carry, action_keys)
         success, length, episode_return, distance, angle = result
         return EvalResult(success, length, episode_return, distance, angle, start_position)
 
-    def evaluate(self, params, seed: int, num_episodes: int | None = None) -> EvalResult:
-        """The greedy policy on `num_episodes` fresh episodes (each runs to its end)."""
+    def evaluate(self, params, seed: int, num_episodes: int | None = None, epsilon: float = 0.0) -> EvalResult:
+        """The policy on `num_episodes` fresh episodes (each runs to its end): greedy, or with
+        probability `epsilon` a uniformly random action instead (1: the random policy). One
+        compiled program per `num_episodes` serves every epsilon; the start states depend on
+        `seed` alone."""
         num_episodes = num_episodes or self.config.eval_envs
         rng = jax.random.PRNGKey(seed)
+        epsilon = jnp.asarray(epsilon, jnp.float32)
         if num_episodes in self._pending_evaluate:
             self._evaluate[num_episodes] = self._pending_evaluate.pop(num_episodes).result()
             _barrier(f"evaluate-{num_episodes} compiled")
         if num_episodes not in self._evaluate:
             evaluate = self._jit_evaluate(num_episodes)
-            self._evaluate[num_episodes] = _ready_everywhere(evaluate, f"evaluate-{num_episodes}", params, rng)
-        return self._evaluate[num_episodes](params, rng)
+            self._evaluate[num_episodes] = _ready_everywhere(evaluate, f"evaluate-{num_episodes}", params, rng, epsilon)
+        return self._evaluate[num_episodes](params, rng, epsilon)
 
 
 _BARRIER_TIMEOUT_MS = 30 * 60 * 1000
@@ -412,25 +424,15 @@ def _barrier(name: str) -> None:
         client.wait_at_barrier(f"mjx-peg train: {name}", timeout_in_ms=_BARRIER_TIMEOUT_MS)
 
 
-def random_policy_success(trainer: Trainer, seed: int, num_episodes: int) -> float:
-    """Success rate of the uniformly random policy on fresh episodes (the baseline)."""
-    env = trainer.env
+def random_policy_success(trainer: Trainer, seed: int, num_episodes: int, params=None) -> float:
+    """Success rate of the uniformly random policy on fresh episodes (the baseline).
 
-    @jax.jit
-    def run(rng):
-        k_reset, k_act = jax.random.split(rng)
-        states = env.batch_reset(k_reset, num_episodes)
-
-        def body(carry, key):
-            states, finished, success = carry
-            actions = jax.random.randint(key, (num_episodes,), 0, env.num_actions)
-            nxt = jax.vmap(env._step)(states, actions)
-            success = success | (nxt.terminated & ~finished)
-            return (nxt, finished | nxt.done, success), None
-
-        keys = jax.random.split(k_act, trainer.config.env.max_steps)
-        init = (states, jnp.zeros(num_episodes, bool), jnp.zeros(num_episodes, bool))
-        (_, _, success), _ = jax.lax.scan(body, init, keys)
-        return jnp.mean(success)
-
-    return float(run(jax.random.PRNGKey(seed)))
+    Runs `trainer.evaluate` with epsilon 1, so an evaluation of `num_episodes` already compiled
+    serves; `params` (any of the network's, e.g. the trained ones) only fill its argument.
+    """
+    if params is None:
+        render = trainer.config.env.render
+        obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
+        params = trainer.network.init(jax.random.PRNGKey(0), obs)
+    result = trainer.evaluate(params, seed, num_episodes, epsilon=1.0)
+    return float(np.mean(trainer.to_host(result.success)))

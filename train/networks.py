@@ -3,16 +3,59 @@
 from __future__ import annotations
 
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
 from train.config import NetworkConfig
+
+
+class SpaceToDepthConv(nn.Module):
+    """A VALID convolution whose stride divides its kernel, run as a stride-1 convolution.
+
+    The input's stride x stride blocks become channels, and the (kernel, kernel, in, out)
+    kernel is regrouped to (kernel/stride, kernel/stride, stride*stride*in, out): the same
+    function of the same parameters as `nn.Conv(features, (kernel, kernel), (stride, stride),
+    padding="VALID")`, and the same parameter names, shapes and initialisers. A first layer with
+    few input channels (4 frames) then feeds the matrix units with stride^2 times as many.
+    """
+
+    features: int
+    kernel: int
+    stride: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        k, s = self.kernel, self.stride
+        channels = x.shape[-1]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, channels, self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        batch_shape, (height, width) = x.shape[:-3], x.shape[-3:-1]
+        out_h, out_w = (height - k) // s + 1, (width - k) // s + 1
+        # Output row i reads input rows s*i .. s*i + k - 1, that is blocks i .. i + k/s - 1.
+        used_h, used_w = s * (out_h - 1) + k, s * (out_w - 1) + k
+        x = x.reshape((-1, height, width, channels))[:, :used_h, :used_w]
+        x = x.reshape(-1, used_h // s, s, used_w // s, s, channels).transpose(0, 1, 3, 2, 4, 5)
+        x = x.reshape(-1, used_h // s, used_w // s, s * s * channels)
+        kernel = kernel.reshape(k // s, s, k // s, s, channels, self.features).transpose(0, 2, 1, 3, 4, 5)
+        kernel = kernel.reshape(k // s, k // s, s * s * channels, self.features)
+        y = jax.lax.conv_general_dilated(
+            x.astype(self.dtype),
+            kernel.astype(self.dtype),
+            window_strides=(1, 1),
+            padding="VALID",
+            dimension_numbers=("NHWC", "HWIO", "NHWC"),
+        )
+        y = y + bias.astype(self.dtype)
+        return y.reshape((*batch_shape, out_h, out_w, self.features))
 
 
 class QNetwork(nn.Module):
     """A Nature-DQN-like Q-network on stacked grayscale frames.
 
     Input: (..., height, width, frame_stack) uint8; scaled to [0, 1] inside.
-    Output: (..., num_actions) float32 action values.
+    Output: (..., num_actions) float32 action values. The layers compute in `config.dtype`;
+    the parameters are float32 whatever it is, so one set of parameters serves both.
     """
 
     config: NetworkConfig
@@ -20,10 +63,29 @@ class QNetwork(nn.Module):
 
     @nn.compact
     def __call__(self, frames):
-        x = frames.astype(jnp.float32) / 255.0
         cfg = self.config
-        for features, kernel, stride in zip(cfg.conv_features, cfg.conv_kernels, cfg.conv_strides, strict=True):
-            x = nn.relu(nn.Conv(features, (kernel, kernel), (stride, stride), padding="VALID")(x))
+        dtype = jnp.dtype(cfg.dtype)
+        x = frames.astype(dtype) / 255.0
+        layers = zip(cfg.conv_features, cfg.conv_kernels, cfg.conv_strides, strict=True)
+        for index, (features, kernel, stride) in enumerate(layers):
+            name = f"Conv_{index}"  # one parameter tree for both implementations
+            if cfg.conv_impl == "space_to_depth" and stride > 1 and kernel % stride == 0:
+                conv = SpaceToDepthConv(features, kernel, stride, dtype=dtype, name=name)
+            else:
+                conv = nn.Conv(features, (kernel, kernel), (stride, stride), padding="VALID", dtype=dtype, name=name)
+            x = nn.relu(conv(x))
         x = x.reshape((*x.shape[:-3], -1))
-        x = nn.relu(nn.Dense(cfg.hidden)(x))
-        return nn.Dense(self.num_actions)(x)
+        x = nn.relu(nn.Dense(cfg.hidden, dtype=dtype)(x))
+        return nn.Dense(self.num_actions, dtype=dtype)(x).astype(jnp.float32)
+
+
+def forward_flops(config: NetworkConfig, image_size: int, frame_stack: int, num_actions: int) -> int:
+    """Floating-point operations of one observation's forward pass (2 per multiply-add of the
+    convolutions and dense layers; activations and biases are not counted)."""
+    side, channels, flops = image_size, frame_stack, 0
+    for features, kernel, stride in zip(config.conv_features, config.conv_kernels, config.conv_strides, strict=True):
+        side = (side - kernel) // stride + 1
+        flops += 2 * side * side * kernel * kernel * channels * features
+        channels = features
+    flops += 2 * side * side * channels * config.hidden + 2 * config.hidden * num_actions
+    return flops

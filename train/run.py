@@ -5,6 +5,7 @@ This is where purity ends: logs, checkpoints, the progress bar and the NaN guard
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import math
@@ -31,6 +32,39 @@ def _best_success(best_policy: pathlib.Path) -> float:
     return float(json.loads(sidecar.read_text())["metadata"]["success_rate"])
 
 
+class _PolicyExports:
+    """`export_policy` in one background thread, in order; the params are copied to host memory
+    first, since the next epoch donates them. `wait` raises the first failed export's error."""
+
+    def __init__(self):
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy-export")
+        self._pending: list[concurrent.futures.Future] = []
+
+    def export(self, path: pathlib.Path, params, config: TrainConfig, metadata: dict) -> None:
+        done = [future for future in self._pending if future.done()]
+        self._pending = [future for future in self._pending if not future.done()]
+        for future in done:
+            future.result()
+        self._pending.append(self._pool.submit(export_policy, path, jax.device_get(params), config, metadata))
+
+    def wait(self) -> None:
+        pending, self._pending = self._pending, []
+        for future in pending:
+            future.result()
+
+    def __enter__(self) -> _PolicyExports:
+        return self
+
+    def __exit__(self, exc_type, exc, traceback) -> None:
+        try:
+            if exc_type is None:
+                self.wait()
+            else:  # finish writing, and let the error that stopped the run through
+                concurrent.futures.wait(self._pending)
+        finally:
+            self._pool.shutdown()
+
+
 class TrainingError(RuntimeError):
     """Training stopped on a numerical problem; the last good checkpoint is kept."""
 
@@ -40,6 +74,8 @@ class RunResult:
     run_dir: pathlib.Path
     final_eval: dict
     random_success: float | None
+    """Success rate of the random policy on `random_episodes` episodes, if asked for."""
+    random_episodes: int
     env_steps: int
     wall_seconds: float
     epochs: int
@@ -68,7 +104,7 @@ def run_training(
     resume: bool = False,
     progress: bool = True,
     stop_after_epochs: int | None = None,
-    baseline_episodes: int | None = None,
+    random_baseline: bool = False,
 ) -> RunResult:
     """Trains, logging to and checkpointing in `run_dir`.
 
@@ -78,7 +114,8 @@ def run_training(
         resume: continue from the latest full checkpoint in `run_dir`.
         progress: show a progress bar.
         stop_after_epochs: stop early after this many epochs in total (for tests).
-        baseline_episodes: also measure the random policy's success on this many episodes.
+        random_baseline: also measure the random policy's success on `eval_envs` fresh episodes,
+            with the evaluation's compiled program (`random_policy_success`).
     """
     started = time.perf_counter()
     if jax.process_count() > 1:
@@ -89,7 +126,8 @@ def run_training(
     run_dir = pathlib.Path(run_dir)
     config = _prepare_run_dir(run_dir, config, resume)
     trainer = Trainer(config)
-    with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints:  # waits for the last save
+    # Leaving the block waits for the last checkpoint and the last policy export.
+    with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints, _PolicyExports() as exports:
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
             raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
@@ -156,10 +194,10 @@ def run_training(
                     }
                     log.evaluation(record)
                     metadata = {k: record[k] for k in record if k != "per_position"}
-                    export_policy(run_dir / "policy", state.params, config, metadata)
+                    exports.export(run_dir / "policy", state.params, config, metadata)
                     if summary["success_rate"] > best_success:
                         best_success = summary["success_rate"]
-                        export_policy(run_dir / BEST_POLICY_DIR, state.params, config, metadata)
+                        exports.export(run_dir / BEST_POLICY_DIR, state.params, config, metadata)
                     bar.update(task, greedy=f"{summary['success_rate']:.1%}")
                     bar.console.print(
                         f"epoch {epoch}/{last_epoch}: {int(state.env_steps)} env steps, {rate:,.0f} env-steps/s, "
@@ -179,7 +217,9 @@ def run_training(
             checkpoints.save(epoch, state)
         log.close()
     random_success = None
-    if baseline_episodes:
-        random_success = random_policy_success(trainer, config.seed + 7, baseline_episodes)
+    if random_baseline:
+        random_success = random_policy_success(trainer, config.seed + 7, config.eval_envs, params=state.params)
     wall_seconds = time.perf_counter() - started
-    return RunResult(run_dir, summary, random_success, int(state.env_steps), wall_seconds, epoch, compile_seconds)
+    return RunResult(
+        run_dir, summary, random_success, config.eval_envs, int(state.env_steps), wall_seconds, epoch, compile_seconds
+    )

@@ -1,0 +1,95 @@
+"""The Q-network: both convolution implementations compute one function of one set of
+parameters, bfloat16 stays close to float32, and the FLOP count agrees with XLA's."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from train.config import PRESETS, NetworkConfig
+from train.networks import QNetwork, forward_flops
+
+ODD = NetworkConfig(conv_features=(8, 16, 8), conv_kernels=(6, 4, 3), conv_strides=(3, 2, 1), hidden=16)
+
+
+def _frames(shape, seed=0):
+    return jax.random.randint(jax.random.PRNGKey(seed), shape, 0, 256).astype(jnp.uint8)
+
+
+@pytest.mark.parametrize(
+    "config, shape",
+    [
+        (NetworkConfig(), (5, 64, 64, 4)),  # the gpu preset's network
+        (ODD, (2, 3, 67, 61, 4)),  # sizes the strides do not divide, two batch axes
+        (ODD, (67, 61, 4)),  # no batch axis
+    ],
+)
+def test_space_to_depth_is_the_direct_convolution(config, shape):
+    frames = _frames(shape)
+    direct = QNetwork(config, 27)
+    params = direct.init(jax.random.PRNGKey(1), frames)
+    blocked = QNetwork(dataclasses.replace(config, conv_impl="space_to_depth"), 27)
+    # Same parameter tree and the same initial values: checkpoints serve either implementation.
+    assert jax.tree.structure(blocked.init(jax.random.PRNGKey(1), frames)) == jax.tree.structure(params)
+    for a, b in zip(jax.tree.leaves(blocked.init(jax.random.PRNGKey(1), frames)), jax.tree.leaves(params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    expected = direct.apply(params, frames)
+    assert expected.shape == (*shape[:-3], 27)
+    np.testing.assert_allclose(blocked.apply(params, frames), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_space_to_depth_gradients_match():
+    frames = _frames((4, 64, 64, 4))
+    direct, blocked = QNetwork(NetworkConfig(), 27), QNetwork(NetworkConfig(conv_impl="space_to_depth"), 27)
+    params = direct.init(jax.random.PRNGKey(2), frames)
+
+    def grads(network):
+        return jax.grad(lambda p: jnp.sum(network.apply(p, frames) ** 2))(params)
+
+    for a, b in zip(jax.tree.leaves(grads(blocked)), jax.tree.leaves(grads(direct)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("conv_impl", ["direct", "space_to_depth"])
+def test_bfloat16_computes_close_to_float32_with_float32_parameters(conv_impl):
+    frames = _frames((16, 64, 64, 4))
+    reference = QNetwork(NetworkConfig(), 27)
+    params = reference.init(jax.random.PRNGKey(3), frames)
+    mixed = QNetwork(NetworkConfig(dtype="bfloat16", conv_impl=conv_impl), 27)
+    assert all(leaf.dtype == jnp.float32 for leaf in jax.tree.leaves(mixed.init(jax.random.PRNGKey(3), frames)))
+    q, expected = mixed.apply(params, frames), reference.apply(params, frames)
+    assert q.dtype == jnp.float32
+    # bfloat16 keeps 8 bits of mantissa: about 0.4% per rounding, a few roundings deep.
+    scale = float(jnp.max(jnp.abs(expected)))
+    assert 0 < float(jnp.max(jnp.abs(q - expected))) < 0.02 * scale
+
+
+@pytest.mark.parametrize("config", [NetworkConfig(), PRESETS["tiny"].network, PRESETS["cpu"].network])
+def test_forward_flops_against_xla_cost_analysis(config):
+    size = 64 if config.conv_kernels[0] == 8 else 32
+    network = QNetwork(config, 27)
+    frames = jnp.zeros((8, size, size, 4), jnp.uint8)
+    params = network.init(jax.random.PRNGKey(0), frames)
+    analysis = jax.jit(network.apply).lower(params, frames).compile().cost_analysis()
+    analysis = analysis[0] if isinstance(analysis, list) else analysis
+    xla = analysis["flops"] / 8
+    ours = forward_flops(config, size, 4, 27)
+    # XLA also counts biases, ReLUs and the input's scaling: a few percent more.
+    assert ours <= xla <= 1.06 * ours
+
+
+def test_forward_flops_by_hand():
+    # 15x15x32 from 8x8x4, 6x6x64 from 4x4x32, 4x4x64 from 3x3x64, 1024 -> 512 -> 27; 2 per MAC.
+    by_hand = 2 * (15 * 15 * 32 * 8 * 8 * 4 + 6 * 6 * 64 * 4 * 4 * 32 + 4 * 4 * 64 * 3 * 3 * 64 + 1024 * 512 + 512 * 27)
+    assert forward_flops(NetworkConfig(), 64, 4, 27) == by_hand == 8_301_568
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [("dtype", "float16", "dtype: 'float16'"), ("conv_impl", "fft", "conv_impl: 'fft'")],
+)
+def test_bad_network_options_are_named(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        NetworkConfig(**{field: value})
