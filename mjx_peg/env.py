@@ -143,13 +143,22 @@ class PegTransferEnv:
             # fits a window fitted over the workspace, and only those rays are cast.
             windows = self.renderer.fit_windows(*self._reachable_geom_poses())
             self.observation_renderer = self.renderer.with_windows(windows)
-        # Tracing MJX takes seconds of Python. Jitted once per env, one trace of a single env's
-        # step, reset, start draw and frame serves every program that vmaps them (the training
-        # epoch, the evaluation, the benchmarks), whatever their batch sizes.
-        self._fresh = jax.jit(self._fresh_start)
-        self._frame = jax.jit(self.observation_renderer.frame)
+        self._bind_jitted()
+
+    def _bind_jitted(self) -> None:
+        # Tracing MJX takes seconds of Python. Jitted once per env object, one trace of a single
+        # env's step and reset serves every program that vmaps them (the training epoch, the
+        # evaluation, the benchmarks), whatever their batch sizes.
         self._step = jax.jit(self._unbatched_step)
         self._reset = jax.jit(self._unbatched_reset)
+
+    def __copy__(self) -> PegTransferEnv:
+        """A shallow copy whose jitted step and reset are its own: they see what the copy
+        overrides (`render`, `observation_renderer`), not the original's."""
+        clone = object.__new__(type(self))
+        clone.__dict__.update(self.__dict__)
+        clone._bind_jitted()
+        return clone
 
     def _reachable_geom_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Geom poses over the coarse task's reachable set: tip on a grid over the workspace
@@ -241,7 +250,7 @@ class PegTransferEnv:
         qpos = qpos.at[self._jaw_qpos].set(self._jaw_open)
         return qpos, jnp.stack([tip_xy[0], tip_xy[1], roll]), position.astype(jnp.int32)
 
-    def _fresh_start(self, rng):
+    def _fresh(self, rng):
         """Physics and metrics of a new episode, before rendering."""
         qpos, setpoint, position = self.sample_start(rng)
         data = self._base_data.replace(qpos=qpos, ctrl=self.ctrl_for(setpoint, self._jaw_open))
@@ -258,7 +267,7 @@ class PegTransferEnv:
         rng, start = jax.random.split(rng)
         data, setpoint, position = self._fresh(start)
         d, angle, side = self.measure_grasp(data)
-        frame = self._frame(*geom_poses(data))
+        frame = self.render(data)
         false = jnp.zeros((), bool)
         return State(
             data=data,
@@ -309,7 +318,7 @@ class PegTransferEnv:
         success = (d <= cfg.success_distance_mm) & (angle <= cfg.success_angle_deg)
         terminated = ~reset & success
         truncated = ~reset & ~success & (step_count >= cfg.max_steps)
-        frame = self._frame(*geom_poses(data))
+        frame = self.render(data)
         pushed = jnp.concatenate([state.obs[..., 1:], frame[..., None]], axis=-1)
         fresh_obs = jnp.repeat(frame[..., None], cfg.render.frame_stack, axis=-1)
         return State(

@@ -6,6 +6,7 @@ of one env truncated after 3 steps. Every call passes actions as `jnp.int32` and
 `jax.random.key`, so no call retraces; `test_no_retrace` checks that.
 """
 
+import copy
 import math
 
 import jax
@@ -255,6 +256,18 @@ def test_observation_stack_shifts(env, jit_step, start):
     np.testing.assert_array_equal(obs[..., :-1], previous[..., 1:])
     assert not np.array_equal(obs[..., -1], obs[..., -2])  # the tool moved 6 mm in the image
     np.testing.assert_array_equal(obs[..., -1], np.asarray(env.render(state.data)))
+
+
+def test_a_copy_steps_and_resets_with_its_own_render(env, start):
+    # The benchmarks swap a copy's renderer; the copy's jitted step and reset must follow it.
+    copy_ = copy.copy(env)
+    copy_.render = lambda data: jnp.full((env.config.render.image_size,) * 2, 7, jnp.uint8)
+    assert copy_._step is not env._step and copy_._reset is not env._reset
+    stepped = jax.jit(copy_._step)(start, act(4))
+    assert np.all(np.asarray(stepped.obs[..., -1]) == 7)
+    np.testing.assert_array_equal(np.asarray(stepped.obs[..., :-1]), np.asarray(start.obs[..., 1:]))
+    assert np.all(np.asarray(copy_.reset(jax.random.key(0)).obs) == 7)
+    assert not np.all(np.asarray(env.reset(jax.random.key(0)).obs) == 7)
 
 
 def test_workspace_clamps(env, jit_step, start):
