@@ -64,4 +64,5 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     assert 0 < report["seconds_to_target"] <= report["wall_seconds"]
     assert 0.0 <= report["random_success"] <= 1.0 and report["env_steps_per_s_env_only"] > 0
     assert {"lower", "init", "epoch"} <= set(report["compile_seconds"])
+    assert report["deferred_evaluations"] == 0  # the only evaluation is the run's last: it waits
     assert "seconds_to_target" in capsys.readouterr().out

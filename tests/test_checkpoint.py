@@ -198,20 +198,3 @@ def test_a_cpu_state_is_copied_to_host_memory_not_snapshot_on_the_device():
     """On CPU the device's memory is the host's: the automatic choice copies to host at once."""
     leaves = {"0": jnp.zeros((1000,), jnp.float32)}
     assert not _device_has_room_for(leaves)
-
-
-def test_background_policy_exports_land_in_order_and_raise_their_errors(tiny_config, params, tmp_path):
-    from train.run import _PolicyExports
-
-    device_params = jax.device_put(params)
-    with _PolicyExports() as exports:
-        for k in range(3):
-            exports.export(tmp_path / "policy", device_params, tiny_config, {"success_rate": k / 10})
-    # Leaving the block waited for all three; the last one is the policy on disk.
-    assert load_policy(tmp_path / "policy").metadata == {"success_rate": 0.2}
-    assert tree_equal(load_policy(tmp_path / "policy").params, params)
-    blocker = tmp_path / "a-file"
-    blocker.write_text("not a folder")
-    with pytest.raises(OSError), _PolicyExports() as exports:
-        exports.export(blocker / "policy", device_params, tiny_config, {})
-    assert blocker.read_text() == "not a folder"

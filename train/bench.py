@@ -97,6 +97,7 @@ def main(argv: list[str]) -> int:
         "random_success": result.random_success,
         "wall_seconds": wall,
         "compile_seconds": result.compile_seconds,
+        "deferred_evaluations": result.deferred_evaluations,
         "env_steps": result.env_steps,
         "env_steps_per_s_learning_overall": learning_rate,
         "env_steps_per_s_learning_steady": steady,

@@ -382,6 +382,12 @@ class Trainer:
         success, length, episode_return, distance, angle = result
         return EvalResult(success, length, episode_return, distance, angle, start_position)
 
+    def evaluation_compiling(self, num_episodes: int | None = None) -> bool:
+        """`compile` left the evaluation of `num_episodes` compiling in the background, and it is
+        not done yet: `evaluate` would wait for it."""
+        future = self._pending_evaluate.get(num_episodes or self.config.eval_envs)
+        return future is not None and not future.done()
+
     def evaluate(self, params, seed: int, num_episodes: int | None = None, epsilon: float = 0.0) -> EvalResult:
         """The policy on `num_episodes` fresh episodes (each runs to its end): greedy, or with
         probability `epsilon` a uniformly random action instead (1: the random policy). One

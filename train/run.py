@@ -5,7 +5,6 @@ This is where purity ends: logs, checkpoints, the progress bar and the NaN guard
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import json
 import math
@@ -16,53 +15,11 @@ import jax
 import numpy as np
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from train.checkpoint import CONFIG_FILE, POLICY_FILE, RunCheckpoints, config_to_dict, export_policy, write_json_atomic
+from train.checkpoint import CONFIG_FILE, RunCheckpoints, config_to_dict, write_json_atomic
 from train.config import TrainConfig
-from train.logs import RunLog, eval_summary
+from train.logs import RunLog
 from train.loop import Trainer, random_policy_success
-
-BEST_POLICY_DIR = "best_policy"
-
-
-def _best_success(best_policy: pathlib.Path) -> float:
-    """The greedy success of the run's best policy so far (-1 if none was exported)."""
-    sidecar = best_policy / POLICY_FILE
-    if not sidecar.is_file():
-        return -1.0
-    return float(json.loads(sidecar.read_text())["metadata"]["success_rate"])
-
-
-class _PolicyExports:
-    """`export_policy` in one background thread, in order; the params are copied to host memory
-    first, since the next epoch donates them. `wait` raises the first failed export's error."""
-
-    def __init__(self):
-        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy-export")
-        self._pending: list[concurrent.futures.Future] = []
-
-    def export(self, path: pathlib.Path, params, config: TrainConfig, metadata: dict) -> None:
-        done = [future for future in self._pending if future.done()]
-        self._pending = [future for future in self._pending if not future.done()]
-        for future in done:
-            future.result()
-        self._pending.append(self._pool.submit(export_policy, path, jax.device_get(params), config, metadata))
-
-    def wait(self) -> None:
-        pending, self._pending = self._pending, []
-        for future in pending:
-            future.result()
-
-    def __enter__(self) -> _PolicyExports:
-        return self
-
-    def __exit__(self, exc_type, exc, traceback) -> None:
-        try:
-            if exc_type is None:
-                self.wait()
-            else:  # finish writing, and let the error that stopped the run through
-                concurrent.futures.wait(self._pending)
-        finally:
-            self._pool.shutdown()
+from train.run_evaluations import RunEvaluations
 
 
 class TrainingError(RuntimeError):
@@ -81,6 +38,8 @@ class RunResult:
     epochs: int
     compile_seconds: dict[str, float] = dataclasses.field(default_factory=dict)
     """Seconds of `Trainer.compile`: "lower" (tracing) and each program's XLA compilation."""
+    deferred_evaluations: int = 0
+    """Evaluations that fell due while their program compiled, and ran later (`RunEvaluations`)."""
 
 
 def _prepare_run_dir(run_dir: pathlib.Path, config: TrainConfig, resume: bool) -> TrainConfig:
@@ -126,8 +85,7 @@ def run_training(
     run_dir = pathlib.Path(run_dir)
     config = _prepare_run_dir(run_dir, config, resume)
     trainer = Trainer(config)
-    # Leaving the block waits for the last checkpoint and the last policy export.
-    with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints, _PolicyExports() as exports:
+    with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints:  # waits for the last save
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
             raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
@@ -151,9 +109,7 @@ def run_training(
             flush=True,
         )
         last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
-        summary: dict = {}
         epoch = int(state.epoch)
-        best_success = _best_success(run_dir / BEST_POLICY_DIR)
         recent_success: list[int] = []
         with Progress(
             TextColumn("[bold]train"),
@@ -165,6 +121,12 @@ def run_training(
             disable=not progress,
         ) as bar:
             task = bar.add_task("train", total=last_epoch, completed=epoch, rate=0.0, success=0.0, greedy="-")
+
+            def report(line: str, success_rate: float) -> None:
+                bar.update(task, greedy=f"{success_rate:.1%}")
+                bar.console.print(line, highlight=False)
+
+            evaluations = RunEvaluations(trainer, run_dir, log, started, report)
             while epoch < last_epoch:
                 tick = time.perf_counter()
                 first_env_step = int(state.env_steps)
@@ -180,39 +142,15 @@ def run_training(
                 rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
                 recent_success = (recent_success + [r[6] for r in rows])[-200:]
                 rate = config.steps_per_epoch / (time.perf_counter() - tick)
+                evaluations.run_ready()  # those that waited for their program, once it is compiled
                 if epoch % config.eval_every == 0 or epoch == last_epoch:
-                    result = trainer.to_host(trainer.evaluate(state.params, seed=config.seed + 1_000_003 * epoch))
-                    summary = eval_summary(result, config.env.start_positions)
-                    record = {
-                        "epoch": epoch,
-                        "env_steps": int(state.env_steps),
-                        "grad_steps": int(state.grad_steps),
-                        "loss": loss,
-                        "epsilon": float(epoch_log.epsilon),
-                        "wall_seconds": time.perf_counter() - started,
-                        **summary,
-                    }
-                    log.evaluation(record)
-                    metadata = {k: record[k] for k in record if k != "per_position"}
-                    exports.export(run_dir / "policy", state.params, config, metadata)
-                    if summary["success_rate"] > best_success:
-                        best_success = summary["success_rate"]
-                        exports.export(run_dir / BEST_POLICY_DIR, state.params, config, metadata)
-                    bar.update(task, greedy=f"{summary['success_rate']:.1%}")
-                    bar.console.print(
-                        f"epoch {epoch}/{last_epoch}: {int(state.env_steps)} env steps, {rate:,.0f} env-steps/s, "
-                        f"loss {loss:.4f}, greedy success {summary['success_rate']:.1%}, "
-                        f"length {summary['mean_length']:.1f}, d {summary['final_distance_mm']:.1f} mm, "
-                        f"angle {summary['final_angle_deg']:.1f} deg, {time.perf_counter() - started:.0f} s",
-                        highlight=False,
-                    )
-                    if summary["success_rate"] >= config.stop_at_success:
-                        epoch = last_epoch = epoch  # stop here
+                    evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch)
+                if evaluations.reached_target:
+                    last_epoch = epoch  # stop here
                 if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
                     checkpoints.save(epoch, state)
                 bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
-                if summary and summary["success_rate"] >= config.stop_at_success:
-                    break
+            evaluations.run_ready(block=True)
         if checkpoints.latest_epoch() != epoch:
             checkpoints.save(epoch, state)
         log.close()
@@ -221,5 +159,13 @@ def run_training(
         random_success = random_policy_success(trainer, config.seed + 7, config.eval_envs, params=state.params)
     wall_seconds = time.perf_counter() - started
     return RunResult(
-        run_dir, summary, random_success, config.eval_envs, int(state.env_steps), wall_seconds, epoch, compile_seconds
+        run_dir,
+        evaluations.summary,
+        random_success,
+        config.eval_envs,
+        int(state.env_steps),
+        wall_seconds,
+        epoch,
+        compile_seconds,
+        evaluations.deferred,
     )

@@ -1,0 +1,119 @@
+"""A run's greedy evaluations: scheduled every `eval_every` epochs, logged, exported, printed.
+
+`Trainer.compile` returns while the evaluation still compiles in a thread. An evaluation that
+falls due before it is compiled does not stop training: it keeps a copy of the params (the
+next epoch donates them) and runs, with the seed of its own epoch, as soon as the program is
+ready; its record is the same, only later. The run's last evaluation waits for the program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from train.checkpoint import POLICY_FILE, export_policy
+from train.logs import RunLog, eval_summary
+from train.loop import Trainer
+
+BEST_POLICY_DIR = "best_policy"
+
+
+def best_success(best_policy: pathlib.Path) -> float:
+    """The greedy success of the run's best policy so far (-1 if none was exported)."""
+    sidecar = best_policy / POLICY_FILE
+    if not sidecar.is_file():
+        return -1.0
+    return float(json.loads(sidecar.read_text())["metadata"]["success_rate"])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Due:
+    """An evaluation that fell due: its epoch's counters and a copy of its params."""
+
+    epoch: int
+    env_steps: int
+    grad_steps: int
+    loss: float
+    epsilon: float
+    rate: float
+    last_epoch: int
+    params: dict
+
+
+class RunEvaluations:
+    """The evaluations of one run (see the module docstring).
+
+    `report(line, success_rate)` receives each evaluation's console line as it is recorded.
+    """
+
+    def __init__(
+        self,
+        trainer: Trainer,
+        run_dir: pathlib.Path,
+        log: RunLog,
+        started: float,
+        report: Callable[[str, float], None],
+    ):
+        self.trainer, self.config = trainer, trainer.config
+        self.run_dir, self.log = run_dir, log
+        self.started, self.report = started, report
+        self.best_success = best_success(run_dir / BEST_POLICY_DIR)
+        self.summary: dict = {}
+        """The latest evaluation's summary (`train.logs.eval_summary`)."""
+        self.reached_target = False
+        """An evaluation reached `stop_at_success`."""
+        self.deferred = 0
+        """Evaluations that waited for the program while training went on."""
+        self._waiting: list[_Due] = []
+
+    def due(self, state, loss: float, epsilon: float, rate: float, last_epoch: int) -> None:
+        """An evaluation of `state` falls due: runs now, or waits for its program to compile
+        (never at `last_epoch`, where the run ends)."""
+        epoch = int(state.epoch)
+        wait = epoch < last_epoch and self.trainer.evaluation_compiling()
+        params = jax.tree.map(jnp.copy, state.params) if wait else state.params
+        counters = (epoch, int(state.env_steps), int(state.grad_steps))
+        self._waiting.append(_Due(*counters, loss, epsilon, rate, last_epoch, params))
+        self.deferred += int(wait)
+        self.run_ready(block=not wait)
+
+    def run_ready(self, block: bool = False) -> None:
+        """Runs the waiting evaluations in order, if their program is compiled (or `block`)."""
+        if self._waiting and (block or not self.trainer.evaluation_compiling()):
+            waiting, self._waiting = self._waiting, []
+            for due in waiting:
+                self._evaluate(due)
+
+    def _evaluate(self, due: _Due) -> None:
+        cfg = self.config
+        result = self.trainer.to_host(self.trainer.evaluate(due.params, seed=cfg.seed + 1_000_003 * due.epoch))
+        self.summary = summary = eval_summary(result, cfg.env.start_positions)
+        record = {
+            "epoch": due.epoch,
+            "env_steps": due.env_steps,
+            "grad_steps": due.grad_steps,
+            "loss": due.loss,
+            "epsilon": due.epsilon,
+            "wall_seconds": time.perf_counter() - self.started,
+            **summary,
+        }
+        self.log.evaluation(record)
+        metadata = {k: record[k] for k in record if k != "per_position"}
+        export_policy(self.run_dir / "policy", due.params, cfg, metadata)
+        if summary["success_rate"] > self.best_success:
+            self.best_success = summary["success_rate"]
+            export_policy(self.run_dir / BEST_POLICY_DIR, due.params, cfg, metadata)
+        self.reached_target |= summary["success_rate"] >= cfg.stop_at_success
+        self.report(
+            f"epoch {due.epoch}/{due.last_epoch}: {due.env_steps} env steps, {due.rate:,.0f} env-steps/s, "
+            f"loss {due.loss:.4f}, greedy success {summary['success_rate']:.1%}, "
+            f"length {summary['mean_length']:.1f}, d {summary['final_distance_mm']:.1f} mm, "
+            f"angle {summary['final_angle_deg']:.1f} deg, {record['wall_seconds']:.0f} s",
+            summary["success_rate"],
+        )
