@@ -135,6 +135,7 @@ def run_training(
                 epoch = int(state.epoch)
                 loss = float(epoch_log.loss)
                 if bool(epoch_log.learning) and not math.isfinite(loss):
+                    evaluations.run_ready(block=True)  # those that waited hold good params: export them
                     raise TrainingError(
                         f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
                         f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
