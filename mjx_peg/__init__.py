@@ -3,6 +3,10 @@
 import contextlib
 import io
 
+from mjx_peg.xla_flags import apply_default_flags
+
+apply_default_flags()  # before JAX starts a backend: XLA reads its flags then
+
 # mujoco.mjx prints a line on import when its optional Warp backend is absent; we use the JAX one.
 with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx  # noqa: F401
