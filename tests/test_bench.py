@@ -66,5 +66,5 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     assert report["deferred_evaluations"] == len(evals) - 1 and report["env_steps"] == evals[-1]["env_steps"]
     assert 0 < report["seconds_to_target"] <= report["wall_seconds"]
     assert 0.0 <= report["random_success"] <= 1.0 and report["env_steps_per_s_env_only"] > 0
-    assert {"lower", "init", "epoch"} <= set(report["compile_seconds"])
+    assert {"lower", "init", "collect", "learn"} <= set(report["compile_seconds"])
     assert "seconds_to_target" in capsys.readouterr().out

@@ -91,6 +91,21 @@ def test_target_update_counts_gradient_steps(tiny_config, tiny_history, target_u
                 np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7)
 
 
+def test_the_two_program_epoch_is_the_one_program_epoch(tiny_trainer, tiny_history):
+    # Epoch 2 is the first that learns; the reference runs both halves in one program.
+    state = jax.device_put(tiny_history["states"][1])
+    reference_state, reference_log = jax.jit(tiny_trainer._epoch_fn)(state)
+    expected_state, expected_log = jax.device_get((reference_state, reference_log))
+    assert bool(expected_log.learning)
+    actual, expected = (
+        jax.tree.leaves((tiny_history["states"][2], tiny_history["logs"][1])),
+        jax.tree.leaves((expected_state, expected_log)),
+    )
+    assert len(actual) == len(expected)
+    for a, e in zip(actual, expected, strict=True):
+        np.testing.assert_allclose(np.asarray(a, np.float64), np.asarray(e, np.float64), rtol=1e-5, atol=1e-6)
+
+
 def test_epsilon_schedule(tiny_config, tiny_trainer, tiny_history):
     cfg = tiny_config  # 1.0 -> 0.05 over 32 env steps
     assert float(tiny_trainer.epsilon(0)) == pytest.approx(1.0)
@@ -277,7 +292,7 @@ def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_run, tmp
     run_a, result_a = tiny_run
     assert result_a.epochs == tiny_config.num_epochs == 4
     # The run compiled its three programs ahead of time (Trainer.compile), and timed each.
-    assert set(result_a.compile_seconds) == {"lower", "init", "epoch", f"evaluate-{tiny_config.eval_envs}"}
+    assert set(result_a.compile_seconds) == {"lower", "init", "collect", "learn", f"evaluate-{tiny_config.eval_envs}"}
     assert all(seconds > 0 for seconds in result_a.compile_seconds.values())
     run_b = tmp_path / "b"
     first = run_training(tiny_config, run_b, progress=False, stop_after_epochs=2)

@@ -118,13 +118,20 @@ def env_step_line(env, probe_envs: tuple[int, int]) -> dict:
 
 
 def epoch_bytes(config: TrainConfig) -> dict:
-    """The training epoch's peak, its replay's share, and bytes per transition."""
+    """The training epoch's peak, its replay's share, and bytes per transition.
+
+    The epoch runs as two programs, one after the other (`Trainer.epoch`); its peak is the
+    larger of theirs."""
     from train.loop import Trainer
 
     trainer = Trainer(config, devices=jax.devices()[:1])
     rng = jax.random.PRNGKey(0)
     shapes = jax.eval_shape(trainer._init, rng)
-    program = ProgramBytes.of(trainer._jit_epoch(shapes).lower(shapes).compile())
+    halves = {
+        name: ProgramBytes.of(trainer._jit_half(half, shapes).lower(shapes).compile())
+        for name, half in (("collect", trainer._collect_fn), ("learn", trainer._learn_fn))
+    }
+    program = max(halves.values(), key=lambda bytes_: bytes_.peak)
     replay_bytes = tree_bytes(shapes.replay)
     return {
         "num_envs": config.num_envs,
@@ -134,6 +141,7 @@ def epoch_bytes(config: TrainConfig) -> dict:
         "epoch_peak_bytes": program.peak,
         "epoch_bytes_besides_replay": program.peak - replay_bytes,
         "epoch_program": dataclasses.asdict(program),
+        "epoch_halves_peak_bytes": {name: bytes_.peak for name, bytes_ in halves.items()},
     }
 
 

@@ -1,9 +1,10 @@
-"""The training loop: one jitted epoch of batched rollouts and Double DQN updates.
+"""The training loop: jitted epochs of batched rollouts and Double DQN updates.
 
 `Trainer(config)` builds the pure functions; `init(key) -> TrainState` and
 `epoch(TrainState) -> (TrainState, EpochLog)` never return to Python inside an epoch: the
 rollout is a `lax.scan` over env steps, the updates a `lax.scan` over gradient steps, and
-epsilon and the target update live in the graph. Envs, their replay columns and the batch are
+epsilon and the target update live in the graph. The epoch is two compiled programs, the
+rollout and the updates, so that XLA compiles them in parallel. Envs, their replay columns and the batch are
 sharded over all devices along the env axis (every process's, after `jax.distributed.initialize`);
 the networks are replicated, and the loss, a mean over the sharded batch, makes XLA average the
 gradients across devices. `Trainer.to_host` brings sharded results to every process.
@@ -96,7 +97,8 @@ class Trainer:
         self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate))
         self.epsilon = optax.linear_schedule(config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps)
         self._init_compiled = None
-        self._epoch = None
+        self._collect = None  # the epoch's two compiled halves
+        self._learn_half = None
         self._evaluate = {}  # num_episodes -> jitted evaluation
         self._pending_evaluate = {}  # num_episodes -> future of its compilation (compile ahead)
 
@@ -172,19 +174,23 @@ class Trainer:
     def _jit_init(self, shapes):
         return jax.jit(self._init, out_shardings=self.state_shardings(shapes))
 
-    def _jit_epoch(self, state):
-        return jax.jit(self._epoch_fn, out_shardings=(self.state_shardings(state), None), donate_argnums=0)
+    def _jit_half(self, half, state):
+        """A half of the epoch (`_collect_fn`, `_learn_fn`), jitted to keep the state's layout."""
+        return jax.jit(half, out_shardings=(self.state_shardings(state), None), donate_argnums=0)
 
     def _jit_evaluate(self, num_episodes: int):
         return jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
 
-    def compile(self, eval_episodes: int | None = None, workers: int = 3) -> dict[str, float]:
-        """Compiles `init`, `epoch` and `evaluate` ahead of time, up to `workers` at once.
+    def compile(self, eval_episodes: int | None = None, workers: int = 2) -> dict[str, float]:
+        """Compiles `init`, the epoch's two halves and `evaluate` ahead of time, up to `workers` at once.
 
         Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
-        as it is traced, so it overlaps the tracing of the next. Returns once `init` and `epoch`
-        are compiled, with the seconds each compilation took ("lower": tracing): training can
-        start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
+        as it is traced, so it overlaps the tracing of the next. The env's half ("collect")
+        takes longest and goes first, the evaluation last: compilations at once slow each other
+        down (on one H100's host, "collect" took 19 s beside "learn" alone and 24 to 25 s beside
+        all three). Returns once `init` and the epoch ("collect",
+        "learn") are compiled, with the seconds each compilation took ("lower": tracing):
+        training can start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
         it, and its seconds join the returned dict when it is done. The three calls then run
         without compiling, for a state made by `init` (or restored with `state_shardings`).
         """
@@ -212,13 +218,15 @@ class Trainer:
         abstract = self.abstract_state(shapes)
         seconds["lower"] += time.perf_counter() - tick
         evaluate_name = f"evaluate-{eval_episodes}"
+        lower_and_submit("collect", lambda: self._jit_half(self._collect_fn, shapes).lower(abstract))
+        lower_and_submit("learn", lambda: self._jit_half(self._learn_fn, shapes).lower(abstract))
         lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))
-        lower_and_submit("epoch", lambda: self._jit_epoch(shapes).lower(abstract))
         epsilon = jax.ShapeDtypeStruct((), jnp.float32)
         lower_and_submit(evaluate_name, lambda: self._jit_evaluate(eval_episodes).lower(abstract.params, rng, epsilon))
         pool.shutdown(wait=False)
         self._init_compiled = futures["init"].result()
-        self._epoch = futures["epoch"].result()
+        self._collect = futures["collect"].result()
+        self._learn_half = futures["learn"].result()
         self._pending_evaluate[eval_episodes] = futures[evaluate_name]
         _barrier("compiled ahead")
         return seconds
@@ -306,16 +314,22 @@ class Trainer:
         params, target_params, opt_state, _, grad_steps, _ = carry
         return (params, target_params, opt_state, grad_steps), jnp.mean(losses), jnp.mean(q_means)
 
-    def _epoch_fn(self, ts: TrainState):
-        cfg = self.config
+    def _collect_fn(self, ts: TrainState):
+        """The epoch's first half: `rollout_steps` steps of every env, into the replay."""
         carry = (ts.env_state, ts.replay, ts.episode_return, ts.rng, ts.env_steps, ts.params)
-        carry, logs = jax.lax.scan(self._rollout_step, carry, None, length=cfg.rollout_steps)
+        carry, logs = jax.lax.scan(self._rollout_step, carry, None, length=self.config.rollout_steps)
         env_state, replay, episode_return, rng, env_steps, _ = carry
-        rng, k_update = jax.random.split(rng)
-        learning = (env_steps >= cfg.learning_starts) & (self.replay.num_transitions(replay) >= cfg.batch_size)
+        ts = ts.replace(env_state=env_state, replay=replay, episode_return=episode_return, rng=rng, env_steps=env_steps)
+        return ts, logs
+
+    def _learn_fn(self, ts: TrainState):
+        """The epoch's second half: its gradient steps, once the replay can feed them."""
+        cfg = self.config
+        rng, k_update = jax.random.split(ts.rng)
+        learning = (ts.env_steps >= cfg.learning_starts) & (self.replay.num_transitions(ts.replay) >= cfg.batch_size)
 
         def learn(args):
-            return self._learn(*args, replay, k_update)
+            return self._learn(*args, ts.replay, k_update)
 
         def wait(args):
             return args, jnp.array(jnp.nan, jnp.float32), jnp.array(jnp.nan, jnp.float32)
@@ -323,26 +337,36 @@ class Trainer:
         (params, target_params, opt_state, grad_steps), loss, q_mean = jax.lax.cond(
             learning, learn, wait, (ts.params, ts.target_params, ts.opt_state, ts.grad_steps)
         )
-        new_state = TrainState(
+        ts = ts.replace(
             params=params,
             target_params=target_params,
             opt_state=opt_state,
-            env_state=env_state,
-            replay=replay,
-            episode_return=episode_return,
             rng=rng,
-            env_steps=env_steps,
             grad_steps=grad_steps,
             epoch=ts.epoch + 1,
         )
-        log = EpochLog(loss=loss, q_mean=q_mean, epsilon=self.epsilon(env_steps), learning=learning, **logs)
-        return new_state, log
+        return ts, dict(loss=loss, q_mean=q_mean, epsilon=self.epsilon(ts.env_steps), learning=learning)
+
+    def _epoch_fn(self, ts: TrainState):
+        """One epoch as one program: what `epoch` computes with two (the reference, and the
+        program whose memory `bench memory` measures)."""
+        ts, rollout_logs = self._collect_fn(ts)
+        ts, learn_logs = self._learn_fn(ts)
+        return ts, EpochLog(**learn_logs, **rollout_logs)
 
     def epoch(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
-        """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps."""
-        if self._epoch is None:
-            self._epoch = _ready_everywhere(self._jit_epoch(ts), "epoch", ts)
-        return self._epoch(ts)
+        """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps.
+
+        The two halves are two programs: XLA compiles them in parallel, in about the time of
+        the env's half alone (on one H100, 19.1 s for both against 24.4 s for one program).
+        """
+        if self._collect is None:
+            self._collect = _ready_everywhere(self._jit_half(self._collect_fn, ts), "collect", ts)
+        ts, rollout_logs = self._collect(ts)
+        if self._learn_half is None:
+            self._learn_half = _ready_everywhere(self._jit_half(self._learn_fn, ts), "learn", ts)
+        ts, learn_logs = self._learn_half(ts)
+        return ts, EpochLog(**learn_logs, **rollout_logs)
 
     # ---------------------------------------------------------------------------------
     # Evaluation
