@@ -3,9 +3,9 @@
 XLA's CPU runtime (jaxlib 0.10.2) can deadlock while it runs a vmapped MJX step with the
 thunk scheduler that it picks by default, the "concurrency optimized" one: every worker waits
 for work and the caller waits for the result, forever. On the 2-core machines of this
-project a batch of 256 or more envs hung within two calls, while 8 or 64 envs never did.
-The other scheduler runs the same programs at the same speed, so mjx-peg turns the default
-one off. A flag set in `XLA_FLAGS` by the user, either way, is left as it is.
+project a batch of 256 or more envs hung within two calls; 8 or 64 envs ran 50 calls. The
+other scheduler ran 1024 envs for 200 calls, and the env step of 64 envs 22% faster, so
+mjx-peg turns the default one off. A flag set in `XLA_FLAGS` by the user, either way, is left as it is.
 """
 
 from __future__ import annotations

@@ -181,14 +181,13 @@ class Trainer:
     def _jit_evaluate(self, num_episodes: int):
         return jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
 
-    def compile(self, eval_episodes: int | None = None, workers: int = 2) -> dict[str, float]:
+    def compile(self, eval_episodes: int | None = None, workers: int = 4) -> dict[str, float]:
         """Compiles `init`, the epoch's two halves and `evaluate` ahead of time, up to `workers` at once.
 
         Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
         as it is traced, so it overlaps the tracing of the next. The env's half ("collect")
-        takes longest and goes first, the evaluation last: compilations at once slow each other
-        down (on one H100's host, "collect" took 19 s beside "learn" alone and 24 to 25 s beside
-        all three). Returns once `init` and the epoch ("collect",
+        takes longest and goes first. Compilations at once slow each other down: on one H100's
+        host, "collect" took 19 s beside "learn" alone and 24 to 25 s beside all three. Returns once `init` and the epoch ("collect",
         "learn") are compiled, with the seconds each compilation took ("lower": tracing):
         training can start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
         it, and its seconds join the returned dict when it is done. The three calls then run
