@@ -43,6 +43,9 @@ def test_an_evaluation_due_while_compiling_runs_later_on_its_own_params(tiny_con
     records = [json.loads(line) for line in (tmp_path / "eval.jsonl").read_text().splitlines()]
     assert [(r["epoch"], r["loss"], r["epsilon"]) for r in records] == [(2, 0.5, 0.25), (3, 0.4, 0.2)]
     assert records[0]["env_steps"] == 2 * tiny_config.steps_per_epoch
+    # The first waited while an epoch ran: it fell due before the second, and ran after it did.
+    assert records[0]["due_seconds"] < records[1]["due_seconds"] <= records[1]["wall_seconds"]
+    assert records[0]["due_seconds"] < records[0]["wall_seconds"]
     immediate = eval_summary(
         trainer.to_host(trainer.evaluate(params_at_2, seed=tiny_config.seed + 1_000_003 * 2)),
         tiny_config.env.start_positions,

@@ -284,7 +284,8 @@ def read_episodes(run_dir):
 def read_evals(run_dir):
     records = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines() if line.strip()]
     for record in records:
-        assert record.pop("wall_seconds") > 0
+        due, ran = record.pop("due_seconds"), record.pop("wall_seconds")
+        assert 0 < due <= ran
     return records
 
 

@@ -80,11 +80,13 @@ def main(argv: list[str]) -> int:
     env = make_env(config.env)
     env_rate = env_only_rate(env, config.num_envs)
     learning_rate = result.env_steps / result.wall_seconds
-    # Steady state: epochs between the first and the last evaluation, no compile in them.
+    # Steady state: epochs between the first and the last evaluation, no compile in them,
+    # timed from when training reached each one (an evaluation that waited for its program
+    # ran later than that).
     steady = None
     if len(evals) >= 2:
         first, last = evals[0], evals[-1]
-        steady = (last["env_steps"] - first["env_steps"]) / max(last["wall_seconds"] - first["wall_seconds"], 1e-9)
+        steady = (last["env_steps"] - first["env_steps"]) / max(last["due_seconds"] - first["due_seconds"], 1e-9)
     report = {
         "device": f"{device.platform}:{device.device_kind}",
         "preset": command.preset,

@@ -186,12 +186,11 @@ class Trainer:
 
         Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
         as it is traced, so it overlaps the tracing of the next. The env's half ("collect")
-        takes longest and goes first. Compilations at once slow each other down: on one H100's
-        host, "collect" took 19 s beside "learn" alone and 24 to 25 s beside all three. Returns once `init` and the epoch ("collect",
-        "learn") are compiled, with the seconds each compilation took ("lower": tracing):
-        training can start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
-        it, and its seconds join the returned dict when it is done. The three calls then run
-        without compiling, for a state made by `init` (or restored with `state_shardings`).
+        takes longest and goes first. Returns once `init` and the epoch ("collect", "learn")
+        are compiled, with the seconds each compilation took ("lower": tracing): training can
+        start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
+        it, and its seconds join the returned dict when it is done. The calls then run without
+        compiling, for a state made by `init` (or restored with `state_shardings`).
         """
         eval_episodes = eval_episodes or self.config.eval_envs
         rng = jax.random.PRNGKey(self.config.seed)

@@ -38,6 +38,7 @@ class _Due:
 
     epoch: int
     env_steps: int
+    due_seconds: float
     grad_steps: int
     loss: float
     epsilon: float
@@ -78,7 +79,8 @@ class RunEvaluations:
         epoch = int(state.epoch)
         wait = epoch < last_epoch and self.trainer.evaluation_compiling()
         params = jax.tree.map(jnp.copy, state.params) if wait else state.params
-        counters = (epoch, int(state.env_steps), int(state.grad_steps))
+        due_seconds = time.perf_counter() - self.started
+        counters = (epoch, int(state.env_steps), due_seconds, int(state.grad_steps))
         self._waiting.append(_Due(*counters, loss, epsilon, rate, last_epoch, params))
         self.deferred += int(wait)
         self.run_ready(block=not wait)
@@ -100,7 +102,8 @@ class RunEvaluations:
             "grad_steps": due.grad_steps,
             "loss": due.loss,
             "epsilon": due.epsilon,
-            "wall_seconds": time.perf_counter() - self.started,
+            "wall_seconds": time.perf_counter() - self.started,  # when it ran
+            "due_seconds": due.due_seconds,  # when training reached it (earlier if it waited)
             **summary,
         }
         self.log.evaluation(record)
