@@ -4,8 +4,8 @@
 `epoch(TrainState) -> (TrainState, EpochLog)` never return to Python inside an epoch: the
 rollout is a `lax.scan` over env steps, the updates a `lax.scan` over gradient steps, and
 epsilon and the target update live in the graph. The epoch is two compiled programs, the
-rollout and the updates, so that XLA compiles them in parallel. Envs, their replay columns and the batch are
-sharded over all devices along the env axis (every process's, after `jax.distributed.initialize`);
+rollout and the updates, which XLA compiles in parallel. Envs, their replay columns and the
+batch are sharded over all devices along the env axis (every process's, after `jax.distributed.initialize`);
 the networks are replicated, and the loss, a mean over the sharded batch, makes XLA average the
 gradients across devices. `Trainer.to_host` brings sharded results to every process.
 """
@@ -346,8 +346,7 @@ class Trainer:
         return ts, dict(loss=loss, q_mean=q_mean, epsilon=self.epsilon(ts.env_steps), learning=learning)
 
     def _epoch_fn(self, ts: TrainState):
-        """One epoch as one program: what `epoch` computes with two (the reference, and the
-        program whose memory `bench memory` measures)."""
+        """One epoch as one program: what `epoch` computes with two (the tests' reference)."""
         ts, rollout_logs = self._collect_fn(ts)
         ts, learn_logs = self._learn_fn(ts)
         return ts, EpochLog(**learn_logs, **rollout_logs)
@@ -355,8 +354,10 @@ class Trainer:
     def epoch(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
         """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps.
 
-        The two halves are two programs: XLA compiles them in parallel, in about the time of
-        the env's half alone (on one H100, 19.1 s for both against 24.4 s for one program).
+        The halves are two programs, so XLA compiles them in parallel. Compiled on their own on
+        one H100, both took 19.1 s, against 24.4 s for the epoch as one program. In a run,
+        beside the init and evaluation compilations, the gain was within the spread between
+        hosts (docs/benchmarks.md).
         """
         if self._collect is None:
             self._collect = _ready_everywhere(self._jit_half(self._collect_fn, ts), "collect", ts)
