@@ -79,9 +79,19 @@ class RunEvaluations:
         epoch = int(state.epoch)
         wait = epoch < last_epoch and self.trainer.evaluation_compiling()
         params = jax.tree.map(jnp.copy, state.params) if wait else state.params
-        due_seconds = time.perf_counter() - self.started
-        counters = (epoch, int(state.env_steps), due_seconds, int(state.grad_steps))
-        self._waiting.append(_Due(*counters, loss, epsilon, rate, last_epoch, params))
+        self._waiting.append(
+            _Due(
+                epoch=epoch,
+                env_steps=int(state.env_steps),
+                due_seconds=time.perf_counter() - self.started,
+                grad_steps=int(state.grad_steps),
+                loss=loss,
+                epsilon=epsilon,
+                rate=rate,
+                last_epoch=last_epoch,
+                params=params,
+            )
+        )
         self.deferred += int(wait)
         self.run_ready(block=not wait)
 
