@@ -3,9 +3,11 @@
 import contextlib
 import io
 
+from mjx_peg.gl_backend import apply_default_backend
 from mjx_peg.xla_flags import apply_default_flags
 
 apply_default_flags()  # before JAX starts a backend: XLA reads its flags then
+apply_default_backend()  # before mujoco is imported: it reads MUJOCO_GL then
 
 # mujoco.mjx prints a line on import when its optional Warp backend is absent; we use the JAX one.
 with contextlib.redirect_stdout(io.StringIO()):

@@ -8,8 +8,8 @@ Modes:
 - CLUTCH: MANUAL with the clutch pressed: the instrument holds while the hand repositions.
 - HOLD: the instrument stays still. Its `hold_reason` says why: "fault" (no data, marker
   lost, orientation lost, stale sample; it resumes the mode it interrupted once data returns),
-  "handover" (AUTO reached the coarse goal), "auto gave up" (AUTO ran out of decisions) or
-  "start" (waiting for the person).
+  "handover" (AUTO reached the coarse goal), "auto looping" (the policy repeats its moves),
+  "auto gave up" (AUTO ran out of decisions) or "start" (waiting for the person).
 
 Transitions, evaluated once per tick:
 
@@ -20,7 +20,8 @@ Transitions, evaluated once per tick:
 - a hand-back request (rising edge of `request_auto`: pedal tap or key) in MANUAL, CLUTCH or a
   non-fault HOLD: AUTO, with the override reference re-recorded;
 - the clutch in MANUAL: CLUTCH; its release: MANUAL;
-- AUTO reaching the goal: HOLD("handover"); AUTO's decision budget spent: HOLD("auto gave up").
+- AUTO reaching the goal: HOLD("handover"); the policy repeating its moves: HOLD("auto
+  looping"); AUTO's decision budget spent: HOLD("auto gave up").
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ class AutonomyState:
     mode: Mode
     """Current mode."""
     hold_reason: str | None = None
-    """Why the mode is HOLD: "fault", "handover", "auto gave up", "start"; None otherwise."""
+    """Why the mode is HOLD: "fault", "handover", "auto looping", "auto gave up", "start"; None otherwise."""
     resume: Mode | None = None
     """Mode to resume when a fault clears."""
     resume_reason: str | None = None
@@ -131,6 +132,7 @@ def update(
     dt: float,
     goal_reached: bool = False,
     auto_available: bool = True,
+    auto_looping: bool = False,
 ) -> tuple[AutonomyState, tuple[str, ...]]:
     """One tick of the state machine.
 
@@ -143,10 +145,12 @@ def update(
         goal_reached: AUTO's last decision reached the coarse goal.
         auto_available: a policy is loaded (and `allow_auto`); without one, hand-back requests
             are refused.
+        auto_looping: AUTO's policy repeats its moves (the runtime's loop detector).
 
     Returns:
         (new state, events of this tick), events such as "override", "handover",
-        "fault: marker lost", "recovered", "clutch", "unclutch", "auto", "auto refused".
+        "fault: marker lost", "recovered", "clutch", "unclutch", "auto", "auto refused",
+        "auto looping", "auto gave up".
     """
     events: list[str] = []
     auto_ok = auto_available and config.allow_auto
@@ -220,6 +224,9 @@ def update(
     elif state.mode is Mode.AUTO and goal_reached:
         events.append("handover")
         state = _with_reference(dataclasses.replace(state, mode=Mode.HOLD, hold_reason="handover"))
+    elif state.mode is Mode.AUTO and auto_looping:
+        events.append("auto looping")
+        state = _with_reference(dataclasses.replace(state, mode=Mode.HOLD, hold_reason="auto looping"))
     elif state.mode is Mode.AUTO and state.auto_decisions >= config.auto_max_decisions:
         events.append("auto gave up")
         state = _with_reference(dataclasses.replace(state, mode=Mode.HOLD, hold_reason="auto gave up"))

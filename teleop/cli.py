@@ -7,8 +7,10 @@
     mjx-peg teleop calibrate ...      (teleop.calibration)
 
 Without `--checkpoint`, semi-autonomous mode uses the newest policy under `checkpoints/`.
-Bad arguments, a missing or corrupt checkpoint, a missing camera, serial port or log: exit
-status 2 with a one-line message naming it.
+Without `--headless` the session runs in a window (`teleop.window`): each transfer starts when
+the person presses Enter, and a summary stays on screen until the window is closed. Bad
+arguments, a missing or corrupt checkpoint, a missing camera, serial port or log, no display:
+exit status 2 with a one-line message naming it.
 """
 
 from __future__ import annotations
@@ -27,16 +29,28 @@ def _usage_error(message: str):
     return UsageError(message)
 
 
+def _key_map_text() -> str:
+    from teleop.devices.keyboard import key_help
+
+    rows = [*key_help(), ("H", "hide / show the key map"), ("Esc", "stop and close the window")]
+    width = max(len(keys) for keys, _ in rows)
+    lines = [f"  {keys:<{width}}  {what}" for keys, what in rows]
+    return "keys (--device keyboard; speeds at the default --scale 0.5):\n" + "\n".join(lines)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjx-peg teleop",
         description="Semi-autonomous peg transfer: the policy approaches (AUTO), you take over by moving "
         "the controller (MANUAL), a pedal or key hands back. Subcommands: bench, calibrate.",
+        epilog=_key_map_text(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--checkpoint", help="policy folder (or run folder); default: newest under checkpoints/")
     parser.add_argument("--device", choices=DEVICES, required=True, help="the input device")
     parser.add_argument("--mode", choices=("semi", "manual"), default="semi", help="policy may drive, or manual only")
     parser.add_argument("--headless", action="store_true", help="no window (scripted/replay run on simulated time)")
+    parser.add_argument("--key-speed", type=float, default=30.0, help="--device keyboard: tool speed (mm/s), coarse")
     parser.add_argument("--record", type=pathlib.Path, help="write a video of the session (.mp4)")
     parser.add_argument("--log", type=pathlib.Path, help="session log (JSONL); default: runs/teleop/<time>.jsonl")
     parser.add_argument("--source", type=int, default=1, choices=(1, 2, 3), help="position the ring starts on")
@@ -84,8 +98,8 @@ def _make_device(args, model, mapping, clock):
         from teleop.devices.keyboard import KeyboardMouseDevice
 
         if args.headless:
-            raise _usage_error("--device keyboard needs the viewer window (drop --headless)")
-        return KeyboardMouseDevice(clock=clock)
+            raise _usage_error("--device keyboard needs the window (drop --headless)")
+        return KeyboardMouseDevice(speed_mm_s=args.key_speed / args.scale, clock=clock)
     try:
         if args.device == "handheld":
             from teleop.devices.handheld import HandheldController
@@ -114,6 +128,16 @@ def run_main(argv: list[str]) -> int:
 
     if args.source == args.target and args.protocol is None:
         raise _usage_error("--target: must differ from --source")
+    if args.scale <= 0:
+        raise _usage_error("--scale: must be positive")
+    if not args.key_speed > 0:
+        raise _usage_error("--key-speed: must be positive")
+    if not args.headless:
+        from teleop.window import display_problem
+
+        problem = display_problem()
+        if problem:
+            raise _usage_error(problem)
     policy = None
     if args.mode == "semi":
         from train.checkpoint import load_policy
@@ -122,6 +146,7 @@ def run_main(argv: list[str]) -> int:
         if path is None:
             raise _usage_error("--checkpoint: semi-autonomous mode needs a policy (none under checkpoints/)")
         policy = load_policy(path)  # CheckpointError (a ValueError) names the path
+        print(f"policy: {path}")
     elif args.checkpoint:
         print("mjx-peg teleop: --mode manual ignores --checkpoint", file=sys.stderr)
     frame = (1.0, 0.0, 0.0, 0.0)
@@ -167,18 +192,14 @@ def run_main(argv: list[str]) -> int:
         with Session(
             device, policy, config, clock=clock, log_path=log_path, observers=observers, hooks=hooks
         ) as session:
-            for trial in trials:
-                if args.headless:
+            if args.headless:
+                for trial in trials:
                     result, _ = session.run_trial(trial, realtime=not simulated)
-                else:
-                    from teleop.viewer import run_viewer
-
-                    session.start_trial(trial)
-                    result = run_viewer(session, key_callback=getattr(device, "on_key", None))
-                results.append(result)
-                _print_result(result)
-                if result.reason == "stopped":
-                    break
+                    results.append(result)
+                    _print_result(result)
+            else:
+                _run_in_window(session, device, trials, args, policy)
+                results = list(session.results)
     finally:
         device.close()
         if recorder is not None:
@@ -196,13 +217,67 @@ def run_main(argv: list[str]) -> int:
     return 0 if all(r.success for r in results) else 1
 
 
-def _print_result(result) -> None:
+def result_line(result) -> str:
+    """One line of a transfer's result (printed, and shown in the window)."""
     source = "ring" if result.source is None else str(result.source)
     outcome = f"T {result.T_s:.2f} s" if result.success else f"failed ({result.reason})"
-    print(
+    return (
         f"transfer {result.trial + 1}: {source} -> {result.target} ({result.mode}): {outcome}, "
         f"M {result.M_mm:.0f} mm, {result.decisions} policy decisions"
     )
+
+
+def _print_result(result) -> None:
+    print(result_line(result), flush=True)
+
+
+def _run_in_window(session, device, trials, args, policy) -> None:
+    """The trials in the window, each started with Enter, then the summary until the window closes."""
+    from teleop.window import SessionWindow, WindowError
+
+    if hasattr(device, "help"):
+        help_rows = device.help(args.scale)
+    else:
+        from teleop.devices.keyboard import command_key_help
+
+        help_rows = command_key_help()
+    title = f"mjx-peg teleop: {args.device}, {'semi-autonomous' if policy is not None else 'manual'}"
+    try:
+        window = SessionWindow(session, device, help_rows=help_rows, title=title)
+    except WindowError as error:
+        raise _usage_error(str(error)) from None
+    with window:
+        lines: list[str] = []
+        ring_at = None
+        for k, trial in enumerate(trials):
+            source = trial.source_position if trial.source_position is not None else ring_at
+            where = "" if source is None else f" from position {source}"
+            instruction = f"Transfer {k + 1} of {len(trials)}: the ring{where} to position {trial.target_position}"
+            session.stage_trial(trial)
+            if not window.wait_for_start(instruction, lines):
+                break
+            session.start_trial(trial)
+            result = window.run_trial(instruction)
+            _print_result(result)
+            if result.reason == "stopped":
+                break
+            ring_at = trial.target_position if result.success else None
+            lines = [result_line(result)]
+        if not window.closed:
+            window.show_summary("Session summary", summary_lines(session.results))
+
+
+def summary_lines(results) -> list[str]:
+    """The window's summary: a line per transfer, then the mean M and T of the successful ones."""
+    lines = [result_line(r) for r in results]
+    done = [r for r in results if r.success]
+    if done:
+        mean_m = sum(r.M_mm for r in done) / len(done)
+        mean_t = sum(r.T_s for r in done) / len(done)
+        lines.append(f"{len(done)} of {len(results)} transfers done: mean M {mean_m:.0f} mm, mean T {mean_t:.1f} s")
+    else:
+        lines.append(f"0 of {len(results)} transfers done")
+    return lines
 
 
 def main(argv: list[str]) -> int:

@@ -81,8 +81,20 @@ class AutonomyConfig:
     """A sample older than this is stale: the instrument holds."""
     require_orientation: bool = True
     """A sample without orientation (IMU unplugged) is a fault; off: position-only devices."""
-    auto_max_decisions: int = 500
-    """AUTO gives up (and holds) after this many policy decisions without reaching the goal."""
+    auto_max_decisions: int = 100
+    """AUTO gives up (and holds) after this many policy decisions without reaching the goal
+    (the training env truncates its episodes after as many steps)."""
+    auto_speed_mm_s: float = 50.0
+    """AUTO moves the tool tip at most this fast: each action's step is travelled at this speed,
+    not jumped, so a person can watch the approach (at most the mapping's `max_speed_mm_s`)."""
+    auto_angular_speed_deg_s: float = 120.0
+    """AUTO turns the roll at most this fast (at most the mapping's `max_angular_speed_deg_s`)."""
+    auto_settle_ticks: int = 1
+    """Control periods AUTO holds still after each move before the policy looks again (the
+    training env renders its frame one period after each setpoint, with the servos settled)."""
+    auto_loop_repeats: int = 1
+    """AUTO hands over ("auto looping") once the policy's last `frame_stack` setpoints repeat
+    this many times: the deterministic policy would see the same frames and loop forever."""
 
     def __post_init__(self):
         _require(self.start_mode in MODES, "start_mode", f"{self.start_mode!r}; choose one of {MODES}")
@@ -92,6 +104,10 @@ class AutonomyConfig:
         _require(self.filter_time_constant_s >= 0, "filter_time_constant_s", "must be non-negative")
         _require(self.stale_after_s > 0, "stale_after_s", "must be positive")
         _require(self.auto_max_decisions >= 1, "auto_max_decisions", "must be at least 1")
+        _require(self.auto_speed_mm_s > 0, "auto_speed_mm_s", "must be positive")
+        _require(self.auto_angular_speed_deg_s > 0, "auto_angular_speed_deg_s", "must be positive")
+        _require(self.auto_settle_ticks >= 0, "auto_settle_ticks", "must be non-negative")
+        _require(self.auto_loop_repeats >= 1, "auto_loop_repeats", "must be at least 1")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,3 +155,14 @@ class SessionConfig:
         _require(isinstance(self.mapping, MappingConfig), "mapping", "must be a MappingConfig")
         _require(isinstance(self.autonomy, AutonomyConfig), "autonomy", "must be an AutonomyConfig")
         _require(0 < self.log_flush_s <= 1.0, "log_flush_s", "must be in (0, 1]")
+        _require(
+            self.autonomy.auto_speed_mm_s <= self.mapping.max_speed_mm_s,
+            "autonomy.auto_speed_mm_s",
+            f"{self.autonomy.auto_speed_mm_s} exceeds the mapping's max_speed_mm_s {self.mapping.max_speed_mm_s}",
+        )
+        _require(
+            self.autonomy.auto_angular_speed_deg_s <= self.mapping.max_angular_speed_deg_s,
+            "autonomy.auto_angular_speed_deg_s",
+            f"{self.autonomy.auto_angular_speed_deg_s} exceeds the mapping's max_angular_speed_deg_s "
+            f"{self.mapping.max_angular_speed_deg_s}",
+        )

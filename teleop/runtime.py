@@ -8,26 +8,36 @@ default), so the policy decides exactly at the env's rate. Per tick:
    lost, orientation lost, stale);
 2. update the autonomy state machine (`teleop.autonomy`): AUTO, MANUAL, CLUTCH or HOLD;
 3. command the instrument:
-   - AUTO: first, if needed, move at the mapping's speed limits to the coarse-control pose
-     (the env's fixed tip height, wrist straight, jaws at the env's opening); then the
-     policy's action moves the setpoint exactly as `PegTransferEnv` does (x, y, roll steps,
-     clamped to the workspace and the roll range) and the setpoint jumps, as in training;
+   - AUTO: first, if needed, move to the coarse-control pose (the env's fixed tip height,
+     wrist straight, jaws at the env's opening); then each policy action moves the setpoint
+     exactly as `PegTransferEnv` does (x, y, roll steps, clamped to the workspace and the
+     roll range). The command travels to each new setpoint at AUTO's speed limits
+     (`AutonomyConfig.auto_speed_mm_s`, `auto_angular_speed_deg_s`), holds still for
+     `auto_settle_ticks`, and only then does the policy look again, so a person sees the
+     approach and the policy sees the settled frames it was trained on;
    - MANUAL: the clutched relative mapping (`teleop.mapping`) drives every tool joint and the
      jaws, speed-limited, interpolated over the physics steps;
    - HOLD, CLUTCH: the command stays where it is;
 4. step the physics;
-5. in AUTO, render the endoscope frame with the shared renderer (`mjx_peg.renderer`) on the
-   `MjData`, push it on the frame stack, measure d and the angle error (`mjx_peg.task`) and
-   choose the next action: one jitted call, whose wall time is the decision latency. Reaching
-   d <= 10 mm and angle <= 5 degrees (the env's success) hands over: HOLD until the person moves;
+5. in AUTO, once a move has settled, render the endoscope frame with the shared renderer
+   (`mjx_peg.renderer`) on the `MjData`, push it on the frame stack (a fresh stack when AUTO
+   engages, as an episode's reset), measure d and the angle error (`mjx_peg.task`) and choose
+   the next action: one jitted call, whose wall time is the decision latency. Reaching d <= 10
+   mm and angle <= 5 degrees (the env's success) hands over: HOLD until the person moves. A
+   policy whose last `frame_stack` setpoints repeat would see the same frames again and loop
+   forever: it hands over too, as "auto looping";
 6. check completion (the ring on the target peg, released), log the tick, tell observers.
 
 The session runs as fast as it can on a simulated clock (headless: `run()`) or paced to the
-wall clock (`run(realtime=True)`), and reports its real-time factor and decision latencies.
+wall clock (`run(realtime=True)`, or the window), and reports its real-time factor and
+decision latencies. T, the completion time, is measured on the session's clock: session time
+with a `SimulatedClock`, the person's wall clock with a live device; when a live session falls
+behind the wall clock, it says so ("behind real time" events) and T stays the person's time.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import pathlib
@@ -75,6 +85,60 @@ class SimulatedClock:
     def set(self, now_s: float) -> None:
         """Moves the clock to `now_s`."""
         self._now = float(now_s)
+
+
+class RealTimePacer:
+    """Keeps a session's time in step with the wall clock and notices when it falls behind.
+
+    A tick is due once the wall clock has reached the session time at which it starts. When the
+    session is behind by more than `max_lag_s` (the computer could not keep up), the lag is
+    dropped: the session reports it (a "behind real time" event in the next tick's log record)
+    and carries on from now, so it never runs fast to catch up.
+
+    Args:
+        session: the session to pace.
+        max_lag_s: the largest lag carried before it is dropped and reported.
+        wall: the wall clock (seconds).
+    """
+
+    def __init__(self, session: Session, max_lag_s: float = 0.1, wall: Callable[[], float] = time.perf_counter):
+        self.session = session
+        self.max_lag_s = max_lag_s
+        self.wall = wall
+        self._wall_origin = self._wall_start = wall()
+        self._sim_origin = self._sim_start = session.time_s
+        self.dropped_s = 0.0
+        """Seconds of lag dropped so far."""
+        self.behind_events = 0
+        """Times the lag was dropped."""
+
+    def lag_s(self) -> float:
+        """How far the session's time is behind the wall clock (negative: ahead)."""
+        return (self.wall() - self._wall_origin) - (self.session.time_s - self._sim_origin)
+
+    def due(self) -> bool:
+        """Whether the next tick is due."""
+        return self.lag_s() >= 0.0
+
+    def catch_up(self) -> float | None:
+        """Drops and reports a lag over `max_lag_s`; returns it (None if there was none)."""
+        lag = self.lag_s()
+        if lag <= self.max_lag_s:
+            return None
+        self._wall_origin += lag
+        self.dropped_s += lag
+        self.behind_events += 1
+        self.session.report_lag(lag)
+        return lag
+
+    def wait_s(self) -> float:
+        """Seconds until the next tick is due."""
+        return max(0.0, -self.lag_s())
+
+    def real_time_factor(self) -> float:
+        """Session seconds per wall second since the pacer started (1 when it kept up)."""
+        wall = self.wall() - self._wall_start
+        return (self.session.time_s - self._sim_start) / wall if wall > 0 else 1.0
 
 
 # ---------------------------------------------------------------------------------------
@@ -150,7 +214,8 @@ class TrialResult:
     reason: str
     """"complete", "time limit" or "stopped"."""
     T_s: float | None
-    """Completion time (None if it failed)."""
+    """Completion time on the session's clock: the person's wall-clock time in a live session,
+    session time with a `SimulatedClock` (None if it failed)."""
     M_mm: float
     """Controller travel during the trial."""
     duration_s: float
@@ -176,6 +241,8 @@ class RunStats:
     """Ticks that ended behind the wall clock by more than a control period (real-time runs)."""
     decision_latency_ms: tuple[float, ...]
     """Every decision's latency."""
+    behind_s: float = 0.0
+    """Lag dropped because the computer fell behind the wall clock (real-time runs)."""
 
     @property
     def real_time_factor(self) -> float:
@@ -397,9 +464,22 @@ class Session:
         instrument = m.body("instrument").id
         self._tool_geoms = {g for g in range(m.ngeom) if m.body_rootid[m.geom_bodyid[g]] == instrument}
         self._ring_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self.geometry.ring_body}
+        # AUTO travels to each setpoint at its own speed limits (the mapping's jaw limit kept).
+        self._auto_mapping = dataclasses.replace(
+            config.mapping,
+            max_speed_mm_s=config.autonomy.auto_speed_mm_s,
+            max_angular_speed_deg_s=config.autonomy.auto_angular_speed_deg_s,
+        )
+        self.live = not isinstance(self.clock, SimulatedClock)
+        """T is the person's wall-clock time (a live device); otherwise session time."""
+        self._wall_start = time.monotonic()
+        self._pending_events: list[str] = []
 
         if policy is not None and config.autonomy.allow_auto:
-            self.autopilot = autopilot if autopilot is not None else Autopilot(policy, self.model)
+            if autopilot is None:
+                autopilot = Autopilot(policy, self.model)
+                autopilot.warm_up(self.data)  # compile now: a first decision would stall the session
+            self.autopilot = autopilot
         else:
             self.autopilot = None
         self.meter = self.autopilot.meter if self.autopilot is not None else GraspMeter(self.model)
@@ -416,6 +496,7 @@ class Session:
                     "device": getattr(device, "name", type(device).__name__),
                     "policy": None if policy is None else policy.metadata,
                     "dt": self.dt,
+                    "timebase": "wall" if self.live else "session",
                 }
             )
         self.time_s = 0.0
@@ -423,8 +504,31 @@ class Session:
         self._trial_index = -1
         self._trial: TrialConfig | None = None
         self._trial_done = True
+        self._trial_start_clock = 0.0
+        self._staged: tuple[TrialConfig, ToolCommand] | None = None
         self._result: TrialResult | None = None
         self.results: list[TrialResult] = []
+
+    def wall_s(self) -> float:
+        """Wall-clock seconds since the session was created."""
+        return time.monotonic() - self._wall_start
+
+    def _clock_s(self) -> float:
+        """The time T is measured on: wall-clock seconds in a live session, else session time."""
+        return self.wall_s() if self.live else self.time_s
+
+    @property
+    def trial_elapsed_s(self) -> float:
+        """Time since the current trial started, on the clock T is measured on."""
+        return self._clock_s() - self._trial_start_clock
+
+    def write_record(self, record: dict) -> None:
+        """Writes a record of the caller's (e.g. the window's display statistics) to the session log."""
+        self._write(record)
+
+    def report_lag(self, lag_s: float) -> None:
+        """Records that the session fell `lag_s` behind the wall clock (an event of the next tick)."""
+        self._pending_events.append(f"behind real time by {lag_s:.2f} s")
 
     # ----------------------------------------------------------------------------------
     # Conversions between the command and the actuators
@@ -463,6 +567,60 @@ class Session:
         )
         return ToolCommand([x, y, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
 
+    def _auto_command(self, previous: ToolCommand, events: list[str]) -> ToolCommand:
+        """AUTO's command for this tick: towards the coarse pose, then towards each action's setpoint."""
+        settle = self.config.autonomy.auto_settle_ticks
+        if not self._auto_active:
+            goal = self._auto_pose(previous)
+            command = mapping_lib.rate_limit(self._auto_mapping, previous, goal, self.dt)
+            if command.close_to(goal, 1e-9):
+                self._auto_active, self._auto_goal, self._auto_settle = True, None, settle
+                self._auto_fresh = True  # a new stack of frames, as an episode's reset
+                self._setpoint = np.array([goal.position_mm[0], goal.position_mm[1], goal.angles_deg[0]])
+                stack = self.env_config.render.frame_stack
+                self._auto_history = [self._setpoint_key(self._setpoint)] * stack
+                self._auto_windows.clear()
+                events.append("auto engaged")
+            return command
+        if self._auto_goal is not None:
+            command = mapping_lib.rate_limit(self._auto_mapping, previous, self._auto_goal, self.dt)
+            if command.close_to(self._auto_goal, 1e-9):
+                self._auto_goal, self._auto_settle = None, settle
+            return command
+        self._auto_settle = max(0, self._auto_settle - 1)
+        return previous
+
+    @staticmethod
+    def _setpoint_key(setpoint: np.ndarray) -> tuple[float, ...]:
+        return tuple(float(v) for v in np.round(setpoint, 3))
+
+    def _auto_decide(self) -> tuple[int, float, float, float]:
+        """The policy looks at the settled scene; its action becomes the next setpoint to travel to.
+
+        Returns:
+            (action, d_mm, angle_deg, latency_s) of the decision.
+        """
+        action, d, angle, latency = self.autopilot.decide(self.data, fresh=self._auto_fresh)
+        self._auto_fresh = False
+        env = self.env_config
+        self._goal_reached = d <= env.success_distance_mm and angle <= env.success_angle_deg
+        if self._goal_reached:
+            return action, d, angle, latency
+        # The frames the policy sees are those of its last `frame_stack` setpoints: the same
+        # setpoints again would show it the same frames, and it would repeat itself forever.
+        window = tuple(self._auto_history[-env.render.frame_stack :])
+        if self._auto_windows[window] >= self.config.autonomy.auto_loop_repeats:
+            self._auto_looping = True
+            return action, d, angle, latency
+        self._auto_windows[window] += 1
+        self._setpoint = self.auto_setpoint(self._setpoint, action)
+        self._auto_history.append(self._setpoint_key(self._setpoint))
+        x, y, roll = self._setpoint
+        self._auto_goal = ToolCommand([x, y, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
+        self._autonomy = autonomy_lib.count_decision(self._autonomy)
+        self._decisions += 1
+        return action, d, angle, latency
+
     # ----------------------------------------------------------------------------------
     # Trials
     # ----------------------------------------------------------------------------------
@@ -470,8 +628,9 @@ class Session:
         """Centre (mm) of the peg at a position in the paper's numbering."""
         return self._pegs_mm[position].copy()
 
-    def start_trial(self, trial: TrialConfig | None = None) -> None:
-        """Places the ring (unless `source_position` is None) and the instrument, and starts timing."""
+    def stage_trial(self, trial: TrialConfig | None = None) -> None:
+        """Places the ring (unless `source_position` is None) and the instrument for `trial`
+        without starting it: a window shows the start while the person gets ready."""
         trial = trial if trial is not None else TrialConfig()
         if trial.target_position not in self._pegs_mm:
             raise ValueError(f"target_position: the layout has no position {trial.target_position}")
@@ -491,6 +650,16 @@ class Session:
         )
         self._apply(start)
         mujoco.mj_forward(self.model, self.data)
+        self._staged = (trial, start)
+
+    def start_trial(self, trial: TrialConfig | None = None) -> None:
+        """Starts `trial` (staged by `stage_trial`, or placed now) and its timing."""
+        trial = trial if trial is not None else TrialConfig()
+        if self._staged is None or self._staged[0] is not trial:
+            self.stage_trial(trial)
+        start = self._staged[1]
+        tool_xy, roll = start.position_mm[:2], float(start.angles_deg[0])
+        self._staged = None
         self._trial_index += 1
         self._trial = trial
         self._trial_done = False
@@ -502,21 +671,29 @@ class Session:
         self._autonomy = autonomy_lib.initial_state(self.config.autonomy)
         self._mapping = mapping_lib.MappingState()
         self._auto_active = False
-        self._next_action: int | None = None
+        self._auto_goal: ToolCommand | None = None
+        self._auto_settle = 0
+        self._auto_fresh = True
+        self._auto_history: list[tuple[float, ...]] = []
+        self._auto_windows: collections.Counter = collections.Counter()
+        self._auto_looping = False
         self._setpoint = np.array([*tool_xy, roll])
         self._goal_reached = False
         self._target_mm = self.peg_mm(trial.target_position)
         self._result = None
+        self._trial_start_clock = self._clock_s()
         self._write(
             {
                 "type": "trial_start",
                 "trial": self._trial_index,
                 "t": self.time_s,
+                "wall_s": round(self.wall_s(), 6),
                 "source": trial.source_position,
                 "target": trial.target_position,
                 "mode": self.trial_mode,
                 "tool": start.as_dict(),
                 "ring_mm": (self.data.xpos[self.geometry.ring_body] / _MM).round(4).tolist(),
+                "ring_wxyz": self.data.xquat[self.geometry.ring_body].round(7).tolist(),
             }
         )
 
@@ -579,6 +756,7 @@ class Session:
         except Exception as error:  # a device failing mid-session holds the instrument, never crashes it
             sample = None
             fault = f"device error: {(str(error).splitlines() or [type(error).__name__])[0]}"
+        looping, self._auto_looping = self._auto_looping, False
         state, events = autonomy_lib.update(
             cfg.autonomy,
             self._autonomy,
@@ -587,37 +765,21 @@ class Session:
             self.dt,
             goal_reached=self._goal_reached,
             auto_available=self.autopilot is not None,
+            auto_looping=looping,
         )
-        events = list(events)
+        events = [*self._pending_events, *events]
+        self._pending_events = []
         mode = state.mode
         self._goal_reached = False
         if mode is not Mode.AUTO:
             self._auto_active = False
-            self._next_action = None
+            self._auto_goal = None
         if mode is not Mode.MANUAL:
             self._mapping = mapping_lib.MappingState()  # re-engages (both poses recorded) on return
 
         previous = self._command
-        action = None
-        interpolate = True
         if mode is Mode.AUTO:
-            if not self._auto_active:
-                goal = self._auto_pose(previous)
-                self._command = mapping_lib.rate_limit(cfg.mapping, previous, goal, self.dt)
-                if self._command.close_to(goal, 1e-9):
-                    self._auto_active = True
-                    self._setpoint = np.array([goal.position_mm[0], goal.position_mm[1], goal.angles_deg[0]])
-                    events.append("auto engaged")
-            else:
-                if self._next_action is None:
-                    self._next_action, _, _, latency = self.autopilot.decide(self.data, fresh=True)
-                action = self._next_action
-                self._setpoint = self.auto_setpoint(self._setpoint, action)
-                x, y, roll = self._setpoint
-                self._command = ToolCommand([x, y, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
-                state = autonomy_lib.count_decision(state)
-                self._decisions += 1
-                interpolate = False  # the env's setpoint jumps; so does this one
+            self._command = self._auto_command(previous, events)
         elif mode is Mode.MANUAL:
             assert sample is not None
             self._mapping, self._command = mapping_lib.follow(
@@ -639,18 +801,16 @@ class Session:
         end_ctrl = self.actuator_targets(self._command)
         physics_start = time.perf_counter()
         for k in range(1, substeps + 1):
-            ctrl = start_ctrl + (k / substeps) * (end_ctrl - start_ctrl) if interpolate else end_ctrl
-            self.data.ctrl[self.geometry.actuators] = ctrl
+            self.data.ctrl[self.geometry.actuators] = start_ctrl + (k / substeps) * (end_ctrl - start_ctrl)
             mujoco.mj_step(self.model, self.data)
         physics_ms = 1e3 * (time.perf_counter() - physics_start)
         self._tick_index += 1
         self.time_s = self._tick_index * self.dt
 
         # --- policy, measurement ----------------------------------------------------------
-        latency = None
-        if mode is Mode.AUTO and self._auto_active:
-            self._next_action, d, angle, latency = self.autopilot.decide(self.data, fresh=False)
-            self._goal_reached = d <= self.env_config.success_distance_mm and angle <= self.env_config.success_angle_deg
+        action = latency = None
+        if mode is Mode.AUTO and self._auto_active and self._auto_goal is None and self._auto_settle == 0:
+            action, d, angle, latency = self._auto_decide()
         else:
             d, angle, _ = self.meter(self.data)
 
@@ -710,6 +870,7 @@ class Session:
             "type": "tick",
             "trial": self._trial_index,
             "t": round(info.t_s, 6),
+            "wall_s": round(self.wall_s(), 6),
             "mode": str(info.mode),
             "hold_reason": info.hold_reason,
             "controller": _jsonable_sample(sample),
@@ -736,6 +897,7 @@ class Session:
     def _end_trial(self, success: bool, reason: str) -> None:
         t_end = self.time_s
         duration = t_end - self._trial_start_s
+        clock_duration = self._clock_s() - self._trial_start_clock
         result = TrialResult(
             trial=self._trial_index,
             source=self._trial.source_position,
@@ -743,7 +905,7 @@ class Session:
             mode=self.trial_mode,
             success=success,
             reason=reason,
-            T_s=duration if success else None,
+            T_s=clock_duration if success else None,
             M_mm=controller_travel_mm(self._trial_records),
             duration_s=duration,
             decisions=self._decisions,
@@ -754,9 +916,11 @@ class Session:
                 "type": "trial_end",
                 "trial": self._trial_index,
                 "t": round(t_end, 6),
+                "wall_s": round(self.wall_s(), 6),
                 "success": success,
                 "reason": reason,
                 "T_s": result.T_s,
+                "session_s": round(duration, 6),
                 "M_mm": result.M_mm,
             }
         )
@@ -783,6 +947,7 @@ class Session:
         """
         wall_start = time.perf_counter()
         sim_start = self.time_s
+        pacer = RealTimePacer(self) if realtime else None
         ticks, compute, late, latencies = 0, 0.0, 0, []
         while not self._trial_done:
             tick_start = time.perf_counter()
@@ -791,12 +956,11 @@ class Session:
             ticks += 1
             if info.latency_ms is not None:
                 latencies.append(info.latency_ms)
-            if realtime:
-                behind = (time.perf_counter() - wall_start) - (self.time_s - sim_start)
-                if behind < 0:
-                    time.sleep(-behind)
-                elif behind > self.dt:
+            if pacer is not None:
+                if pacer.lag_s() > self.dt:
                     late += 1
+                pacer.catch_up()
+                time.sleep(pacer.wait_s())
             if until is not None and until(info):
                 break
         stats = RunStats(
@@ -806,6 +970,7 @@ class Session:
             compute_s=compute,
             late_ticks=late,
             decision_latency_ms=tuple(latencies),
+            behind_s=0.0 if pacer is None else pacer.dropped_s,
         )
         return (self._result if self._trial_done else None), stats
 

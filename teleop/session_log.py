@@ -2,16 +2,22 @@
 
 Records (each has "type"):
 
-- "header": the session's configuration, once at the top;
-- "trial_start": {"trial", "t", "source", "target", "mode"} (mode "semi" or "manual");
-- "tick": {"trial", "t", "mode", "hold_reason", "controller" (the sample the tick used, or
+- "header": the session's configuration, once at the top, with its "timebase": "wall" (a live
+  device: T is the person's wall-clock time) or "session" (a simulated clock);
+- "trial_start": {"trial", "t", "wall_s", "source", "target", "mode", "tool", "ring_mm",
+  "ring_wxyz"} (mode "semi" or "manual");
+- "tick": {"trial", "t", "wall_s", "mode", "hold_reason", "controller" (the sample the tick used, or
   null: {"t", "position_mm", "orientation_wxyz", "clutch", "grip", "request_auto"}), "age_s",
   "tool" (the instrument's command: "position_mm", "angles_deg", "jaw_deg"), "tip_mm",
   "ring_mm", "d_mm", "angle_deg", "action", "latency_ms", "override_mm", "override_deg",
   "raw_override_mm", "events"};
-- "trial_end": {"trial", "t", "success", "reason", "T_s", "M_mm"}.
+- "trial_end": {"trial", "t", "wall_s", "success", "reason", "T_s", "session_s", "M_mm"};
+- "display": the window's figures: {"event": "first frame", "since_launch_s"} once, and per
+  trial {"trial", "frames", "worst_frame_gap_s", "real_time_factor", "behind_s", ...}.
 
-Times "t" are session seconds (the simulated clock); a tick's "t" is its start. The writer
+Times "t" are session seconds (simulated time, 20 ms a tick); a tick's "t" is its start.
+"wall_s" is wall-clock seconds since the session began. T comes from the header's timebase:
+"wall_s" for a live session, "t" otherwise; "session_s" is the trial's session time. The writer
 flushes whenever a second of session time or of wall time has passed since the last flush,
 so a killed session loses at most its last second. M (controller travel, mm) and T
 (completion time, s) are pure functions of the records.
@@ -160,7 +166,8 @@ class TrialMetrics:
     success: bool
     """The ring ended on the target peg, released."""
     T_s: float | None
-    """Completion time: from the trial's start to the ring resting on the target peg (None: failed)."""
+    """Completion time: from the trial's start to the ring resting on the target peg, on the log's
+    timebase (wall clock for a live session; None: failed)."""
     M_mm: float
     """Controller travel during the trial."""
     duration_s: float
@@ -179,6 +186,8 @@ def trial_metrics(records: Sequence[dict], min_step_mm: float = 0.0) -> list[Tri
     time and travel up to its last tick.
     """
     metrics = []
+    header = next((r for r in records if r.get("type") == "header"), {})
+    clock = "wall_s" if header.get("timebase") == "wall" else "t"
     starts = [r for r in records if r.get("type") == "trial_start"]
     for start in starts:
         index = start["trial"]
@@ -186,8 +195,9 @@ def trial_metrics(records: Sequence[dict], min_step_mm: float = 0.0) -> list[Tri
         ticks = [r for r in rows if r.get("type") == "tick"]
         end = next((r for r in rows if r.get("type") == "trial_end"), None)
         success = bool(end and end.get("success"))
-        t_end = end["t"] if end else (ticks[-1]["t"] if ticks else start["t"])
-        duration = float(t_end - start["t"])
+        last = end or (ticks[-1] if ticks else start)
+        duration = float(last["t"] - start["t"])
+        elapsed = float(last[clock] - start[clock])
         metrics.append(
             TrialMetrics(
                 trial=index,
@@ -195,7 +205,7 @@ def trial_metrics(records: Sequence[dict], min_step_mm: float = 0.0) -> list[Tri
                 target=start["target"],
                 mode=start.get("mode", "semi"),
                 success=success,
-                T_s=duration if success else None,
+                T_s=elapsed if success else None,
                 M_mm=controller_travel_mm(ticks, min_step_mm),
                 duration_s=duration,
             )
@@ -220,7 +230,8 @@ def override_latencies(records: Sequence[dict], threshold_mm: float) -> list[dic
     stretch_start = 0
     for i, tick in enumerate(ticks):
         events = tick.get("events", ())
-        if any(e in ("auto", "handover", "auto gave up", "recovered") for e in events) and "override" not in events:
+        resumed = any(e in ("auto", "handover", "auto looping", "auto gave up", "recovered") for e in events)
+        if resumed and "override" not in events:
             stretch_start = i
         if "override" not in events:
             continue

@@ -9,6 +9,7 @@ at a fixed frame rate of session time.
 
 from __future__ import annotations
 
+import os
 import pathlib
 from collections.abc import Callable, Sequence
 
@@ -71,7 +72,8 @@ def add_markers(scene: mujoco.MjvScene, session) -> None:
 
 
 class VideoRecorder:
-    """A session hook that records the scene to an .mp4 (use `MUJOCO_GL=egl` without a display).
+    """A session hook that records the scene to an .mp4 (without a display it renders through EGL:
+    `mjx_peg.gl_backend`).
 
     Args:
         model: the session's model.
@@ -102,8 +104,13 @@ class VideoRecorder:
         self.overlays = list(overlays)
         try:
             self._renderer = mujoco.Renderer(model, height, width)
-        except Exception as error:  # no GL context (set MUJOCO_GL=egl), or a frame too large
-            raise RuntimeError(f"video {self.path}: MuJoCo's offscreen renderer failed: {error}") from None
+        except Exception as error:  # no GL context, or a frame too large
+            backend = os.environ.get("MUJOCO_GL") or "glfw"
+            reason = (str(error).splitlines() or [type(error).__name__])[0]
+            raise RuntimeError(
+                f"video {self.path}: MuJoCo's offscreen renderer failed with MUJOCO_GL={backend} ({reason}); "
+                "without a display, import mjx_peg before mujoco or set MUJOCO_GL=egl, with libegl1 installed"
+            ) from None
         if camera is None:
             self._camera = mujoco.MjvCamera()
             self._camera.lookat[:] = [0.01, 0.0, 0.01]

@@ -1,25 +1,27 @@
 """Keyboard and mouse: a device for users without the handheld, and key commands for all devices.
 
-Both are pure state machines fed events, so `mujoco.viewer`'s `key_callback` (GLFW key codes,
-key-down only), any other GUI's callbacks and the tests drive them alike. Because the viewer
-reports key-down only, the clutch is a toggle and every press moves by one step.
+Both are state machines fed key events with their press and release (`teleop.window` delivers
+both, as GLFW reports them), so the window, any other GUI and the tests drive them alike.
 
-Default keymap of `KeyboardMouseDevice` (GLFW keys; all of it configurable with `Keymap`):
+`KeyboardMouseDevice` is a virtual handheld controller: while a motion key is held, the
+controller moves (or turns) continuously at a set speed; releasing it stops it. The mapping
+then scales its motion onto the tool like the handheld's (`MappingConfig.scale`). Default keys
+(all configurable with `Keymap`); `key_help` lists them with the tool's speeds:
 
-    Left / Right        x - / +   (one step, `step_mm`, default 2 mm)
+    Left / Right        x - / +
     Down / Up           y - / +
-    Page Down / Page Up z - / +
-    I / K               pitch + / -  about the controller's own x (`step_deg`, default 5 deg)
+    Page Down / Page Up z - / +   (down towards the board, up away from it)
+    U / O               roll + / -   about the controller's own z (the shaft)
+    I / K               pitch + / -  about its own x
     J / L               yaw + / -    about its own y
-    U / O               roll + / -   about its own z
-    - / =               halve / double both steps
-    Space               clutch on / off (toggle)
+    Tab                 fine / coarse speed (toggle)
+    Space               clutch, while held
     G                   grip: close fully / open fully (toggle)
     Z / X               grip: open / close by a quarter
     Enter               hand control back to the policy (AUTO)
 
 Mouse (if the GUI delivers it): a left drag moves in x/y (`mm_per_px`), a right drag turns
-yaw/pitch (`deg_per_px`), the wheel moves in z (one step a notch).
+yaw/pitch (`deg_per_px`), the wheel moves in z (`scroll_mm` a notch).
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ class CommandKeys:
     """The keys of the commands every device shares (clutch, grip, AUTO)."""
 
     clutch: int | str = "space"
-    """Toggles the clutch (or holds it, in "hold" mode, when release events arrive)."""
+    """Holds the clutch while the key is down ("hold" mode), or toggles it on each press ("toggle")."""
     grip_toggle: int | str = "g"
     """Closes the jaws fully if they are more open than half, else opens them fully."""
     grip_open: int | str = "z"
@@ -111,12 +113,12 @@ class KeyCommands:
 
     Args:
         keys: the key bindings.
-        clutch_mode: "toggle" (a press flips the clutch; for key-down-only callbacks) or
-            "hold" (pressed while the key is down; needs release events).
+        clutch_mode: "hold" (on while the key is down; needs release events, which the window
+            delivers) or "toggle" (a press flips the clutch; for key-down-only callbacks).
         grip_step: how far one grip-open or grip-close press moves the jaws.
     """
 
-    def __init__(self, keys: CommandKeys = CommandKeys(), clutch_mode: str = "toggle", grip_step: float = 0.25):
+    def __init__(self, keys: CommandKeys = CommandKeys(), clutch_mode: str = "hold", grip_step: float = 0.25):
         if clutch_mode not in ("toggle", "hold"):
             raise ValueError(f"clutch_mode: must be 'toggle' or 'hold', got {clutch_mode!r}")
         if not 0 < grip_step <= 1:
@@ -182,32 +184,78 @@ class Keymap:
     y_plus: int | str = "up"
     z_minus: int | str = "page_down"
     z_plus: int | str = "page_up"
+    roll_plus: int | str = "u"
+    roll_minus: int | str = "o"
     pitch_plus: int | str = "i"
     pitch_minus: int | str = "k"
     yaw_plus: int | str = "j"
     yaw_minus: int | str = "l"
-    roll_plus: int | str = "u"
-    roll_minus: int | str = "o"
-    step_smaller: int | str = "-"
-    step_larger: int | str = "="
+    fine: int | str = "tab"
+    """Toggles between the coarse speeds and the fine ones."""
     commands: CommandKeys = CommandKeys()
 
 
-class KeyboardMouseDevice(Device):
-    """A `Device` driven by keys and the mouse: each press moves the virtual controller a step.
+def _key_name(key: int | str) -> str:
+    names = {code: name for name, code in KEY_CODES.items()}
+    code = key_code(key)
+    name = names.get(code, chr(code) if 32 < code < 127 else str(code))
+    return name.replace("_", " ").title() if len(name) > 1 else name.upper()
 
-    Feed events with `on_key`, `on_mouse_drag` and `on_scroll` (from any thread); `latest()`
-    returns the current pose, stamped with the time of the call (the state is always current).
-    The pose starts at the origin, identity orientation.
+
+def key_help(
+    keymap: Keymap = Keymap(),
+    speed_mm_s: float = 60.0,
+    angular_speed_deg_s: float = 90.0,
+    fine_factor: float = 0.2,
+    scale: float = 0.5,
+) -> list[tuple[str, str]]:
+    """The key map as (keys, what they do) rows, with the tool's speeds under motion scaling `scale`."""
+    tool = speed_mm_s * scale
+
+    def pair(a, b):
+        return f"{_key_name(a)} / {_key_name(b)}"
+
+    return [
+        (pair(keymap.x_minus, keymap.x_plus), "move x - / +"),
+        (pair(keymap.y_minus, keymap.y_plus), "move y - / +"),
+        (pair(keymap.z_minus, keymap.z_plus), "lower / raise"),
+        (pair(keymap.roll_plus, keymap.roll_minus), f"roll + / - ({angular_speed_deg_s:g} deg/s)"),
+        (pair(keymap.pitch_plus, keymap.pitch_minus), "pitch + / -"),
+        (pair(keymap.yaw_plus, keymap.yaw_minus), "yaw + / -"),
+        (_key_name(keymap.fine), f"fine {tool * fine_factor:g} / coarse {tool:g} mm/s"),
+        *command_key_help(keymap.commands),
+    ]
+
+
+def command_key_help(commands: CommandKeys = CommandKeys()) -> list[tuple[str, str]]:
+    """The command keys (clutch, grip, AUTO) as (keys, what they do) rows."""
+    return [
+        (_key_name(commands.clutch), "clutch (hold)"),
+        (_key_name(commands.grip_toggle), "close / open the jaws"),
+        (f"{_key_name(commands.grip_open)} / {_key_name(commands.grip_close)}", "open / close the jaws a little"),
+        (_key_name(commands.request_auto), "hand back to the policy (AUTO)"),
+    ]
+
+
+class KeyboardMouseDevice(Device):
+    """A `Device` driven by keys and the mouse: a virtual controller that moves while keys are held.
+
+    Feed events with `on_key` (press and release), `on_mouse_drag` and `on_scroll`, from any
+    thread; `latest()` returns the pose at the time of the call, stamped with it. The pose
+    starts at the origin, identity orientation; a held key moves it at `speed_mm_s` (turns it
+    at `angular_speed_deg_s`), times `fine_factor` in fine mode.
 
     Args:
         keymap: the key bindings (see the module's docstring for the defaults).
-        step_mm: translation per press.
-        step_deg: rotation per press.
+        speed_mm_s: the controller's speed while a translation key is held (the tool moves at
+            `MappingConfig.scale` times it).
+        angular_speed_deg_s: its rotation speed while a rotation key is held.
+        fine_factor: the speeds' factor in fine mode (the fine key toggles it).
         mm_per_px: translation per pixel of a left drag.
         deg_per_px: rotation per pixel of a right drag.
-        clutch_mode: "toggle" or "hold" (see `KeyCommands`).
-        clock: the clock stamping samples.
+        scroll_mm: translation per notch of the wheel.
+        clutch_mode: "hold" or "toggle" (see `KeyCommands`).
+        clock: the clock stamping samples and timing held keys.
     """
 
     name = "keyboard"
@@ -215,26 +263,34 @@ class KeyboardMouseDevice(Device):
     def __init__(
         self,
         keymap: Keymap = Keymap(),
-        step_mm: float = 2.0,
-        step_deg: float = 5.0,
+        speed_mm_s: float = 60.0,
+        angular_speed_deg_s: float = 90.0,
+        fine_factor: float = 0.2,
         mm_per_px: float = 0.2,
         deg_per_px: float = 0.3,
-        clutch_mode: str = "toggle",
+        scroll_mm: float = 2.0,
+        clutch_mode: str = "hold",
         clock: Callable[[], float] = time.monotonic,
     ):
         for name, value in (
-            ("step_mm", step_mm),
-            ("step_deg", step_deg),
+            ("speed_mm_s", speed_mm_s),
+            ("angular_speed_deg_s", angular_speed_deg_s),
             ("mm_per_px", mm_per_px),
             ("deg_per_px", deg_per_px),
+            ("scroll_mm", scroll_mm),
         ):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be positive, got {value}")
+        if not 0 < fine_factor <= 1:
+            raise ValueError(f"fine_factor: must be in (0, 1], got {fine_factor}")
+        self.keymap = keymap
         self.commands = KeyCommands(keymap.commands, clutch_mode=clutch_mode)
-        self.step_mm = step_mm
-        self.step_deg = step_deg
+        self.speed_mm_s = speed_mm_s
+        self.angular_speed_deg_s = angular_speed_deg_s
+        self.fine_factor = fine_factor
         self.mm_per_px = mm_per_px
         self.deg_per_px = deg_per_px
+        self.scroll_mm = scroll_mm
         self.clock = clock
         axis = np.eye(3)
         self._translations = {
@@ -253,34 +309,73 @@ class KeyboardMouseDevice(Device):
             key_code(keymap.roll_plus): axis[2],
             key_code(keymap.roll_minus): -axis[2],
         }
-        self._step_smaller, self._step_larger = key_code(keymap.step_smaller), key_code(keymap.step_larger)
+        self._fine_key = key_code(keymap.fine)
         self._lock = threading.Lock()
+        self._held: set[int] = set()
+        self._fine = False
         self._position_mm = np.zeros(3)
         self._orientation = np.array([1.0, 0.0, 0.0, 0.0])
+        self._advanced_to: float | None = None
+
+    @property
+    def fine(self) -> bool:
+        """Whether the fine speeds are on."""
+        with self._lock:
+            return self._fine
+
+    def help(self, scale: float = 0.5) -> list[tuple[str, str]]:
+        """This device's key map as (keys, what they do) rows (`key_help`)."""
+        return key_help(self.keymap, self.speed_mm_s, self.angular_speed_deg_s, self.fine_factor, scale)
 
     def _rotate(self, rotvec_rad: np.ndarray) -> None:
         # About the controller's own axes: the increment is applied on the right.
         self._orientation = quat_multiply(self._orientation, quat_from_rotvec(rotvec_rad))
         self._orientation /= np.linalg.norm(self._orientation)
 
-    def on_key(self, key: int | str, action: int | str = "press") -> bool:
-        """Feeds one key event (GLFW code or name; "press", "release" or "repeat"); returns whether it is bound."""
+    def _advance(self, now: float) -> None:
+        """Moves the pose by what the held keys did since the last call (lock held)."""
+        dt = 0.0 if self._advanced_to is None else max(0.0, now - self._advanced_to)
+        self._advanced_to = now if self._advanced_to is None else max(now, self._advanced_to)
+        if dt == 0.0 or not self._held:
+            return
+        factor = self.fine_factor if self._fine else 1.0
+        velocity = sum((self._translations[k] for k in self._held if k in self._translations), np.zeros(3))
+        spin = sum((self._rotations[k] for k in self._held if k in self._rotations), np.zeros(3))
+        self._position_mm = self._position_mm + (factor * self.speed_mm_s * dt) * velocity
+        if np.any(spin):
+            self._rotate(np.radians(factor * self.angular_speed_deg_s * dt) * spin)
+
+    def on_key(self, key: int | str, action: int | str = "press", t: float | None = None) -> bool:
+        """Feeds one key event (GLFW code or name; "press", "release" or "repeat"); returns whether it is bound.
+
+        Args:
+            key: the key.
+            action: what happened to it.
+            t: when (the device's clock); None: now.
+        """
         if self.commands.on_key(key, action):
             return True
         code, action = key_code(key), _action(action)
-        bound = code in self._translations or code in self._rotations or code in (self._step_smaller, self._step_larger)
-        if action == 0 or not bound:
-            return bound
+        if code not in self._translations and code not in self._rotations and code != self._fine_key:
+            return False
+        now = self.clock() if t is None else t
         with self._lock:
-            if code in self._translations:
-                self._position_mm = self._position_mm + self.step_mm * self._translations[code]
-            elif code in self._rotations:
-                self._rotate(np.radians(self.step_deg) * self._rotations[code])
-            elif code == self._step_smaller:
-                self.step_mm, self.step_deg = self.step_mm / 2, self.step_deg / 2
-            else:
-                self.step_mm, self.step_deg = self.step_mm * 2, self.step_deg * 2
+            self._advance(now)
+            if code == self._fine_key:
+                if action == 1:
+                    self._fine = not self._fine
+            elif action == 1:
+                self._held.add(code)
+            elif action == 0:
+                self._held.discard(code)
         return True
+
+    def release_all(self, t: float | None = None) -> None:
+        """Releases every held key (the window lost focus: no release events will come)."""
+        now = self.clock() if t is None else t
+        with self._lock:
+            self._advance(now)
+            self._held.clear()
 
     def on_mouse_drag(self, dx_px: float, dy_px: float, button: str = "left") -> None:
         """A drag by (dx, dy) pixels (y down, as screens): left moves in x/y, right turns yaw/pitch."""
@@ -293,16 +388,18 @@ class KeyboardMouseDevice(Device):
                 self._rotate(np.radians(self.deg_per_px) * np.array([dy_px, dx_px, 0.0]))
 
     def on_scroll(self, notches: float) -> None:
-        """The wheel: `notches` steps in z (positive: up)."""
+        """The wheel: `notches` times `scroll_mm` in z (positive: up)."""
         with self._lock:
-            self._position_mm = self._position_mm + np.array([0.0, 0.0, self.step_mm * notches])
+            self._position_mm = self._position_mm + np.array([0.0, 0.0, self.scroll_mm * notches])
 
     def latest(self) -> ControllerSample:
-        """The current pose, clutch, grip and AUTO request (reported once), stamped now."""
+        """The current pose (held keys included up to now), clutch, grip and AUTO request (reported once)."""
+        now = self.clock()
         with self._lock:
+            self._advance(now)
             position, orientation = self._position_mm.copy(), self._orientation.copy()
         return ControllerSample(
-            timestamp_s=self.clock(),
+            timestamp_s=now,
             position_mm=position,
             orientation_wxyz=orientation,
             clutch=self.commands.clutch,

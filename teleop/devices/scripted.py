@@ -167,7 +167,7 @@ class ScriptedOperator(Device):
                 self._start_carry(view, "carry")
 
         if self.phase == "wait":
-            waiting = mode is Mode.HOLD and view.hold_reason in ("handover", "auto gave up", "start")
+            waiting = mode is Mode.HOLD and view.hold_reason in ("handover", "auto looping", "auto gave up", "start")
             impatient = mode is Mode.AUTO and view.t_s - self._trial_start_s >= self.config.patience_s
             if waiting or impatient:
                 self._set_phase("react", view.t_s)

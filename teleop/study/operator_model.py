@@ -476,7 +476,7 @@ class SimulatedParticipant(Device):
         elapsed = view.t_s - self._phase_start_s
 
         if self.phase == "watch":
-            waiting = mode is Mode.HOLD and view.hold_reason in ("handover", "auto gave up", "start")
+            waiting = mode is Mode.HOLD and view.hold_reason in ("handover", "auto looping", "auto gave up", "start")
             impatient = mode is Mode.AUTO and view.t_s - self._trial_start_s >= self.params.patience_s
             if waiting or impatient:
                 self._wait_s = self.params.simple_rt_s * self._spread()

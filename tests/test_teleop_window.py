@@ -1,0 +1,388 @@
+"""The interactive window as a person meets it: `mjx-peg teleop --device keyboard` on a real X display.
+
+Xvfb gives a real X server; xdotool sends key presses and releases to the window; ImageMagick's
+`import` takes screenshots, whose pixels the tests read; python-xlib closes the window as a
+close button does. The program runs as a user runs it (a subprocess of the CLI) with the shipped
+64x64 policy, and the tests read what it drew and what it logged: frames keep coming, the mode
+label changes colour when a key takes over, held keys move the tool continuously, and a key
+sequence (which reads the tool's position from the session log, as a person reads the screen)
+grasps the ring, lifts it, carries it and places it on the target peg.
+
+`pytest -s` prints the measured figures; `MJX_PEG_SCREENSHOTS=DIR` keeps the screenshots.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import time
+import typing
+
+import numpy as np
+import pytest
+from xwindow import VirtualDisplay, missing_tools
+
+pytestmark = pytest.mark.skipif(
+    bool(missing_tools()), reason=f"needs {', '.join(missing_tools())} (apt-get install xvfb xdotool imagemagick)"
+)
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CHECKPOINT = ROOT / "checkpoints" / "ddqn-gpu"
+TITLE = "mjx-peg teleop"
+KEY_SPEED_MM_S = 30.0  # the CLI's default --key-speed (tool mm/s, coarse)
+FINE_FACTOR = 0.2
+SCALE = 0.5
+LABEL_PIXEL = (40, 24)  # (row, column) inside the mode label, left of its text, in the window's pixels
+
+
+def mode_colour(image: np.ndarray) -> str:
+    """Which mode the label's colour shows: the dominant channel of its pixel."""
+    r, g, b = (int(v) for v in image[LABEL_PIXEL])
+    if r > 150 and g > 120 and b < 80:
+        return "CLUTCH"
+    return {0: "HOLD", 1: "AUTO", 2: "MANUAL"}[int(np.argmax([r, g, b]))]
+
+
+class Program:
+    """`mjx-peg teleop` running on the display, with its session log."""
+
+    def __init__(self, display: VirtualDisplay, folder: pathlib.Path, *args: str):
+        self.display = display
+        self.folder = folder
+        self.log = folder / "session.jsonl"
+        self.stdout = folder / "stdout.txt"
+        argv = [sys.executable, "-m", "mjx_peg.cli", "teleop", "--device", "keyboard", "--log", str(self.log), *args]
+        self.launched = time.perf_counter()
+        with self.stdout.open("w") as out:
+            self.process = subprocess.Popen(argv, cwd=ROOT, env=display.env(), stdout=out, stderr=subprocess.STDOUT)
+        self.window = display.find_window(TITLE, timeout_s=120)
+        self.shots: dict[str, np.ndarray] = {}
+
+    def records(self) -> list[dict]:
+        from teleop.session_log import read_log
+
+        return read_log(self.log) if self.log.exists() else []
+
+    def wait_for(self, predicate, timeout_s: float, what: str) -> list[dict]:
+        """Polls the session log until `predicate(records)` holds; returns the records."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            records = self.records()
+            if predicate(records):
+                return records
+            if self.process.poll() is not None:
+                break
+            time.sleep(0.1)
+        raise AssertionError(f"{what}: not within {timeout_s} s\n{self.output()}")
+
+    def latest_tick(self, after_wall_s: float) -> dict:
+        """The newest tick the log holds that was written after `after_wall_s` (session wall time)."""
+
+        def fresh(records):
+            ticks = [r for r in records if r.get("type") == "tick"]
+            return bool(ticks) and ticks[-1]["wall_s"] > after_wall_s
+
+        return [r for r in self.wait_for(fresh, 10, "a fresh tick") if r.get("type") == "tick"][-1]
+
+    def session_wall_s(self) -> float:
+        """Now, on the session's wall clock (the log's "wall_s"), from the newest tick's stamp."""
+        ticks = [r for r in self.records() if r.get("type") == "tick"]
+        return ticks[-1]["wall_s"] if ticks else 0.0
+
+    def shot(self, name: str) -> np.ndarray:
+        image = self.display.screenshot(self.folder / f"{name}.png", self.window)
+        self.shots[name] = image
+        keep = os.environ.get("MJX_PEG_SCREENSHOTS")
+        if keep:
+            pathlib.Path(keep).mkdir(parents=True, exist_ok=True)
+            shutil.copy(self.folder / f"{name}.png", pathlib.Path(keep) / f"window-{name}.png")
+        return image
+
+    def output(self) -> str:
+        return self.stdout.read_text() if self.stdout.exists() else ""
+
+    def finish(self, timeout_s: float = 30) -> int:
+        try:
+            return self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            raise
+
+    def kill(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+
+class KeyOperator:
+    """A person at the keyboard: holds keys for as long as the remaining distance needs, reading
+    where the tool is from the session log (flushed every second) between moves."""
+
+    AXES: typing.ClassVar = {0: ("Left", "Right"), 1: ("Down", "Up"), 2: ("Page_Down", "Page_Up")}
+
+    def __init__(self, program: Program):
+        self.program = program
+        self.fine = False
+        self.controller_path_mm = 0.0
+        """The controller's travel the held keys made: speed times how long each key was down."""
+        self.last_release_wall = 0.0
+
+    def tip(self) -> np.ndarray:
+        wall = self.program.session_wall_s() if self.last_release_wall == 0.0 else self.last_release_wall + 0.15
+        return np.asarray(self.program.latest_tick(wall)["tip_mm"], float)
+
+    def _set_fine(self, fine: bool) -> None:
+        if fine != self.fine:
+            self.program.display.key(self.program.window, "Tab")
+            self.fine = fine
+
+    def move(self, axis: int, target_mm: float, tolerance_mm: float = 0.5, tries: int = 6) -> float:
+        """Moves the tip along `axis` to `target_mm`; returns the final error."""
+        error = math.inf
+        for _ in range(tries):
+            error = target_mm - self.tip()[axis]
+            if abs(error) <= tolerance_mm:
+                break
+            self._set_fine(abs(error) < 4.0)
+            speed = KEY_SPEED_MM_S * (FINE_FACTOR if self.fine else 1.0)
+            key = self.AXES[axis][1 if error > 0 else 0]
+            held = self.program.display.hold(self.program.window, key, abs(error) / speed)
+            self.controller_path_mm += held * speed / SCALE
+            self.last_release_wall = self.program.session_wall_s()
+            time.sleep(1.1)  # the log is flushed every second
+        return error
+
+    def press(self, key: str, settle_s: float = 0.6) -> None:
+        self.program.display.key(self.program.window, key)
+        time.sleep(settle_s)
+        self.last_release_wall = self.program.session_wall_s()
+        time.sleep(1.1)
+
+
+def grasp_plan(program: Program) -> dict:
+    """Where the keys must take the tip: the scripted planner's grasp of the wall nearest the tip."""
+    from mjx_peg import scene as scene_lib
+    from mjx_peg import scripted
+    from teleop.mapping import quat_to_mat
+
+    geometry = scripted.SceneGeometry.from_model(scene_lib.load_scene(scene_lib.asset_path("paper")))
+    config = scripted.TransferConfig()
+    records = program.records()
+    start = next(r for r in records if r["type"] == "trial_start")
+    tip = np.asarray([r for r in records if r["type"] == "tick"][-1]["tip_mm"]) * 1e-3
+    ring_pos, ring_mat = np.asarray(start["ring_mm"]) * 1e-3, quat_to_mat(start["ring_wxyz"])
+    midpoints, _ = scripted.wall_grasp_points(geometry, ring_pos, ring_mat)
+    wall = int(np.argmin(np.linalg.norm(midpoints[:, :2] - tip[:2], axis=-1)))
+    wall_top = midpoints[wall, 2] + 0.5 * geometry.wall_height
+    grasp_z = wall_top - config.grasp_depth_mm * 1e-3 + geometry.jaw_reach
+    drop = grasp_z - (wall_top - geometry.wall_height)
+    return {
+        "grasp_mm": np.array([*midpoints[wall, :2], grasp_z]) / 1e-3,
+        "carry_z_mm": (geometry.peg_top + config.lift_clearance_mm * 1e-3 + drop) / 1e-3,
+        "release_z_mm": (geometry.board_top + config.release_height_mm * 1e-3 + drop) / 1e-3,
+        "target_mm": np.asarray(geometry.pegs_xy[1]) / 1e-3,  # position 2 of the paper layout
+    }
+
+
+@pytest.fixture(scope="module")
+def display():
+    with VirtualDisplay(1280, 800) as virtual:
+        yield virtual
+
+
+@pytest.fixture(scope="module")
+def keyboard_transfer(display, tmp_path_factory):
+    """A semi-autonomous session: Enter, AUTO's approach, then keys grasp, lift, carry, place; the window closed."""
+    program = Program(display, tmp_path_factory.mktemp("window"), "--checkpoint", str(CHECKPOINT), "--seed", "3")
+    try:
+        seen = {}
+        records = program.wait_for(lambda rs: any(r.get("event") == "first frame" for r in rs), 60, "the first frame")
+        seen["first_frame_s"] = next(r for r in records if r.get("event") == "first frame")["since_launch_s"]
+        program.shot("start")
+        display.key(program.window, "Return")
+        enter = time.perf_counter()
+        for k in range(3):
+            time.sleep(0.35)
+            program.shot(f"auto-{k}")
+        program.wait_for(
+            lambda rs: any(e in ("handover", "auto looping", "auto gave up") for r in rs for e in r.get("events", ())),
+            30,
+            "AUTO's handover",
+        )
+        program.shot("handover")
+        plan = grasp_plan(program)
+        operator = KeyOperator(program)
+        # Take over: a deliberate move (up, clear of everything), held for 0.6 s.
+        seen["take_over_s"] = display.hold(program.window, "Page_Up", 0.6)
+        operator.controller_path_mm += seen["take_over_s"] * KEY_SPEED_MM_S / SCALE
+        time.sleep(0.3)
+        program.shot("manual")
+        seen["errors"] = {}
+        seen["errors"]["x"] = operator.move(0, plan["grasp_mm"][0])
+        seen["errors"]["y"] = operator.move(1, plan["grasp_mm"][1])
+        seen["errors"]["x2"] = operator.move(0, plan["grasp_mm"][0])
+        seen["errors"]["down"] = operator.move(2, plan["grasp_mm"][2])
+        operator.press("g")  # close the jaws on the wall
+        seen["errors"]["lift"] = operator.move(2, plan["carry_z_mm"], tolerance_mm=1.0)
+        program.shot("carry")
+        tick = program.latest_tick(operator.last_release_wall)
+        offset = np.asarray(tick["ring_mm"][:2]) - np.asarray(tick["tip_mm"][:2])
+        seen["lifted_ring_z_mm"] = tick["ring_mm"][2]
+        destination = plan["target_mm"] - offset
+        seen["errors"]["carry_x"] = operator.move(0, destination[0])
+        seen["errors"]["carry_y"] = operator.move(1, destination[1])
+        seen["errors"]["lower"] = operator.move(2, plan["release_z_mm"], tolerance_mm=1.0)
+        display.key(program.window, "g")  # open: the ring drops onto the peg
+        last_key = time.perf_counter()
+
+        def ended(rs):
+            return any(r.get("type") == "trial_end" for r in rs)
+
+        time.sleep(2.5)  # the log shows the end within a second of it
+        if not ended(program.records()):  # the jaws still touch the ring: raise them clear
+            program.display.hold(program.window, "Page_Up", 0.4)
+            operator.controller_path_mm += 0.4 * KEY_SPEED_MM_S / SCALE
+            last_key = time.perf_counter()
+        program.wait_for(ended, 20, "the trial's end")
+        seen["end_seen_s"] = time.perf_counter() - enter
+        seen["last_key_s"] = last_key - enter
+        time.sleep(1.0)
+        program.shot("summary")
+        display.close_window(program.window)
+        seen["returncode"] = program.finish()
+        seen["records"] = program.records()
+        seen["controller_path_mm"] = operator.controller_path_mm
+        seen["output"] = program.output()
+        seen["shots"] = program.shots
+        return seen
+    finally:
+        program.kill()
+
+
+# ---------------------------------------------------------------------------------------
+# What the person sees
+# ---------------------------------------------------------------------------------------
+def test_frames_keep_coming(keyboard_transfer):
+    shots = keyboard_transfer["shots"]
+    # AUTO drives and the clock runs: consecutive screenshots differ (a frozen window repeats one frame).
+    for a, b in (("auto-0", "auto-1"), ("auto-1", "auto-2"), ("start", "auto-0")):
+        changed = np.mean(np.any(shots[a] != shots[b], axis=-1))
+        assert changed > 0.001, f"{a} and {b} are the same picture"
+    display = [r for r in keyboard_transfer["records"] if r.get("type") == "display" and "frames" in r]
+    assert display and display[0]["frames"] > 5 * keyboard_transfer["end_seen_s"] / 2
+
+
+def test_mode_label_changes_when_a_key_takes_over(keyboard_transfer):
+    shots = keyboard_transfer["shots"]
+    assert mode_colour(shots["auto-0"]) == "AUTO"
+    assert mode_colour(shots["handover"]) == "HOLD"
+    assert mode_colour(shots["manual"]) == "MANUAL"
+    ticks = [r for r in keyboard_transfer["records"] if r.get("type") == "tick"]
+    events = [e for r in ticks for e in r["events"]]
+    assert "handover" in events and "override" in events
+    assert events.index("handover") < events.index("override")
+
+
+def test_held_keys_move_the_tool_continuously(keyboard_transfer):
+    # The take-over: Page Up held for 0.6 s. From the override on, the tool rises tick after tick
+    # at the key's speed (the tool's 30 mm/s), not by one step per key event.
+    ticks = [r for r in keyboard_transfer["records"] if r.get("type") == "tick"]
+    first = next(i for i, r in enumerate(ticks) if "override" in r["events"])
+    stretch = []
+    for r in ticks[first:]:
+        if r["mode"] != "MANUAL":
+            break
+        stretch.append(r)
+    z = np.array([r["tool"]["position_mm"][2] for r in stretch])
+    wall = np.array([r["wall_s"] for r in stretch])
+    moved = np.abs(np.diff(z)) > 1e-3
+    start = int(np.argmax(moved))
+    stop = start
+    while stop < len(moved) and moved[stop : stop + 5].any():  # until it rests for 5 ticks
+        stop += 1
+    span = slice(start, stop + 1)
+    assert np.count_nonzero(moved[span]) >= 15, f"the tool rose in {np.count_nonzero(moved[span])} ticks"
+    fit = np.polyfit(wall[span], z[span], 1)
+    assert fit[0] == pytest.approx(KEY_SPEED_MM_S, rel=0.15)
+    assert np.abs(z[span] - np.polyval(fit, wall[span])).max() < 1.5  # a steady rise: no jumps
+    assert z[span][-1] - z[span][0] > 0.6 * KEY_SPEED_MM_S * (keyboard_transfer["take_over_s"] - 0.2)
+
+
+def test_a_key_driven_transfer_completes_with_m_and_t_that_match_the_motion(keyboard_transfer):
+    from teleop.session_log import trial_metrics
+
+    seen = keyboard_transfer
+    assert seen["lifted_ring_z_mm"] > 20.0, "the ring was not lifted"
+    (metrics,) = trial_metrics(seen["records"])
+    assert metrics.success, f"not placed; errors {seen['errors']}\n{seen['output']}"
+    # T is the person's time: from Enter to the ring resting on the peg, on the wall clock.
+    assert seen["last_key_s"] - 0.3 <= metrics.T_s <= seen["end_seen_s"]
+    # M is the controller's travel: what the held keys moved it (speed times time held).
+    assert metrics.M_mm == pytest.approx(seen["controller_path_mm"], rel=0.15, abs=5.0)
+    end = next(r for r in seen["records"] if r.get("type") == "trial_end")
+    assert end["T_s"] == pytest.approx(metrics.T_s, abs=0.05)
+    assert "transfer 1: 1 -> 2 (semi): T" in seen["output"]
+    print(
+        f"\nwindow: first frame {seen['first_frame_s']:.2f} s after launch; keyboard transfer T {metrics.T_s:.1f} s "
+        f"(wall), M {metrics.M_mm:.0f} mm; errors { ({k: round(float(v), 2) for k, v in seen['errors'].items()}) }"
+    )
+    display = next(r for r in seen["records"] if r.get("type") == "display" and "frames" in r)
+    print(
+        f"window: {display['frames']} frames, worst gap {display['worst_frame_gap_s'] * 1e3:.0f} ms, real-time factor "
+        f"{display['real_time_factor']:.3f}, {display['behind_events']} times behind ({display['behind_s']:.2f} s)"
+    )
+
+
+def test_the_summary_stays_until_the_window_is_closed(keyboard_transfer):
+    seen = keyboard_transfer
+    assert seen["returncode"] == 0, seen["output"]
+    assert "semi: 1 transfers, success 100%" in seen["output"]
+    # The summary is drawn over the view: its dark panel covers the middle of the window.
+    summary = seen["shots"]["summary"].astype(int)
+    assert summary[300:500, 600:900].mean() < 60
+
+
+# ---------------------------------------------------------------------------------------
+# Closing mid-trial, and no display
+# ---------------------------------------------------------------------------------------
+def test_a_window_closed_mid_trial_keeps_the_log_and_marks_the_trial_stopped(display, tmp_path):
+    program = Program(display, tmp_path, "--mode", "manual", "--protocol", "1")
+    try:
+        program.wait_for(lambda rs: any(r.get("event") == "first frame" for r in rs), 60, "the first frame")
+        display.key(program.window, "Return")
+        display.hold(program.window, "Right", 0.5)
+        program.wait_for(lambda rs: sum(r.get("type") == "tick" for r in rs) > 20, 10, "ticks")
+        display.close_window(program.window)
+        returncode = program.finish()
+    finally:
+        program.kill()
+    from teleop.session_log import trial_metrics
+
+    records = program.records()
+    ends = [r for r in records if r.get("type") == "trial_end"]
+    assert [r["reason"] for r in ends] == ["stopped"]
+    assert len([r for r in records if r.get("type") == "trial_start"]) == 1  # the protocol stopped there
+    (metrics,) = trial_metrics(records)
+    assert not metrics.success and metrics.M_mm > 5.0
+    assert returncode == 1 and "failed (stopped)" in program.output()
+
+
+def test_no_display_and_no_headless_is_one_line_exit_2(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run(
+        [sys.executable, "-m", "mjx_peg.cli", "teleop", "--device", "keyboard", "--log", str(tmp_path / "l.jsonl")],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "mjx-peg teleop: no display (DISPLAY is not set): run on a desktop, under Xvfb, or add --headless"
+    ]
+    assert not (tmp_path / "l.jsonl").exists()
