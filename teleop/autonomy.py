@@ -37,7 +37,7 @@ from teleop.devices.base import ControllerSample
 
 
 class Mode(enum.StrEnum):
-    """The runtime's modes (shown in the viewer and written to the log)."""
+    """The runtime's modes (shown in the window and written to the log)."""
 
     AUTO = "AUTO"
     MANUAL = "MANUAL"

@@ -9,7 +9,10 @@ contacts, the shared renderer on the `MjData`, the Q-network from a policy folde
    decision (render + frame stack + network + d/angle: one jitted call) and the physics' share.
 2. MANUAL, as fast as possible: the scripted operator's transfer (no policy, no rendering).
 3. AUTO paced to the wall clock for a few seconds: ticks that fell behind by more than a
-   control period.
+   control period;
+4. AUTO's success in the runtime: `--sessions` seeded sessions (the ring on positions 1, 2, 3
+   in turn, a still hand), each run until the policy hands over at the coarse goal, loops or
+   spends its decision budget: the runtime's counterpart of `mjx-peg eval`.
 
 Without `--checkpoint` (and with nothing under checkpoints/) it uses freshly initialised
 params of the CPU preset's network: the same network size, so the same latency.
@@ -71,8 +74,15 @@ def _summary(values) -> dict:
     }
 
 
-def run_bench(policy, auto_seconds: float = 20.0, realtime_seconds: float = 5.0, seed: int = 0, autopilot=None) -> dict:
-    """Runs the three measurements; returns their figures as a dict.
+def run_bench(
+    policy,
+    auto_seconds: float = 20.0,
+    realtime_seconds: float = 5.0,
+    seed: int = 0,
+    autopilot=None,
+    sessions: int = 100,
+) -> dict:
+    """Runs the measurements; returns their figures as a dict.
 
     Args:
         policy: a loaded `train.checkpoint.Policy`.
@@ -80,25 +90,35 @@ def run_bench(policy, auto_seconds: float = 20.0, realtime_seconds: float = 5.0,
         realtime_seconds: seconds of AUTO paced to the wall clock (0: skip).
         seed: seed of the trials' starts.
         autopilot: a prebuilt `teleop.runtime.Autopilot` for this policy and scene (else built here).
+        sessions: seeded sessions for AUTO's success (0: skip).
     """
     import mujoco
 
+    from mjx_peg import scene as scene_lib
     from mjx_peg.scripted import SceneGeometry
     from teleop.autonomy import Mode
     from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
     from teleop.devices.scripted import ScriptedOperator
-    from teleop.runtime import Session, SimulatedClock
+    from teleop.runtime import Autopilot, RealTimePacer, Session, SimulatedClock
 
     clock = SimulatedClock()
     config = SessionConfig(autonomy=AutonomyConfig(auto_max_decisions=250), seed=seed)
     build_start = time.perf_counter()
+    compile_s = 0.0
+    if autopilot is None:
+        env = policy.env_config
+        model = scene_lib.load_scene(env.scene_file or scene_lib.asset_path(env.layout))
+        autopilot = Autopilot(policy, model)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        compile_s = autopilot.warm_up(data)
     session = Session(_StillHand(clock), policy, config, clock=clock, autopilot=autopilot)
-    compile_s = session.autopilot.warm_up(session.data) if autopilot is None else 0.0
     build_s = time.perf_counter() - build_start
 
     def auto_stretch(seconds: float, realtime: bool) -> dict:
         ticks, latencies, compute, physics, late, trials = 0, [], 0.0, 0.0, 0, 0
         wall_start, sim_start = time.perf_counter(), session.time_s
+        pacer = RealTimePacer(session) if realtime else None
         while session.time_s - sim_start < seconds:
             if session.trial_done or session.mode is Mode.HOLD:
                 session.stop_trial()
@@ -110,12 +130,10 @@ def run_bench(policy, auto_seconds: float = 20.0, realtime_seconds: float = 5.0,
             physics += info.physics_ms
             if info.latency_ms is not None:
                 latencies.append(info.latency_ms)
-            if realtime:
-                behind = (time.perf_counter() - wall_start) - (session.time_s - sim_start)
-                if behind < 0:
-                    time.sleep(-behind)
-                elif behind > session.dt:
-                    late += 1
+            if pacer is not None:
+                late += pacer.lag_s() > session.dt
+                pacer.catch_up()
+                time.sleep(pacer.wait_s())
         sim_s = session.time_s - sim_start
         wall_s = time.perf_counter() - wall_start
         return {
@@ -134,6 +152,7 @@ def run_bench(policy, auto_seconds: float = 20.0, realtime_seconds: float = 5.0,
     auto = auto_stretch(auto_seconds, realtime=False)
     realtime = auto_stretch(realtime_seconds, realtime=True) if realtime_seconds > 0 else None
     session.close()
+    success = auto_success(policy, session.autopilot, sessions, seed) if sessions > 0 else None
 
     # MANUAL: the scripted operator's transfer, without the policy.
     manual_clock = SimulatedClock()
@@ -165,7 +184,41 @@ def run_bench(policy, auto_seconds: float = 20.0, realtime_seconds: float = 5.0,
         "compile_s": round(compile_s, 2),
         "auto": auto,
         "auto_realtime": realtime,
+        "auto_success": success,
         "manual": manual,
+    }
+
+
+def auto_success(policy, autopilot, sessions: int, seed: int = 0) -> dict:
+    """How often AUTO reaches the coarse goal in the runtime: `sessions` seeded sessions, a still hand.
+
+    Session `k` has seed `seed + k`, the ring on position 1 + k % 3 (random yaw) and the tool in
+    region A; it runs until the policy hands over, loops or gives up.
+    """
+    from teleop.config import SessionConfig, TrialConfig
+    from teleop.runtime import Session, SimulatedClock
+
+    endings = {"handover": 0, "auto looping": 0, "auto gave up": 0}
+    handover_s, decisions = [], []
+    for k in range(sessions):
+        clock = SimulatedClock()
+        with Session(_StillHand(clock), policy, SessionConfig(seed=seed + k), clock=clock, autopilot=autopilot) as s:
+            position = 1 + k % 3
+            s.start_trial(TrialConfig(source_position=position, target_position=1 + position % 3))
+            ending = None
+            while ending is None and not s.trial_done:
+                ending = next((e for e in s.step().events if e in endings), None)
+            endings[ending or "auto gave up"] += 1
+            result = s.stop_trial()
+            if ending == "handover":
+                handover_s.append(s.time_s)
+                decisions.append(result.decisions)
+    return {
+        "sessions": sessions,
+        "endings": endings,
+        "success_rate": endings["handover"] / sessions,
+        "handover_s_median": round(float(np.median(handover_s)), 3) if handover_s else None,
+        "decisions_median": float(np.median(decisions)) if decisions else None,
     }
 
 
@@ -174,7 +227,7 @@ def format_report(report: dict) -> str:
     auto, manual, realtime = report["auto"], report["manual"], report["auto_realtime"]
     lat = auto["decision_latency"]
     lines = [
-        f"control period {1e3 * report['control_period_s']:.0f} ms (one policy decision per tick); "
+        f"control period {1e3 * report['control_period_s']:.0f} ms (AUTO decides after each paced move); "
         f"setup {report['setup_s']} s, compile {report['compile_s']} s",
         f"AUTO   : real-time factor {auto['real_time_factor']:.2f} over {auto['sim_s']:.1f} simulated s "
         f"({auto['ticks']} ticks, {auto['trials']} restarts); tick {auto['tick_compute_ms']:.2f} ms "
@@ -190,6 +243,16 @@ def format_report(report: dict) -> str:
             f"AUTO paced to the wall clock: {realtime['sim_s']:.1f} s simulated in {realtime['wall_s']:.2f} s, "
             f"{realtime['late_ticks']} of {realtime['ticks']} ticks late by more than a period"
         )
+    success = report.get("auto_success")
+    if success:
+        e = success["endings"]
+        trained = report["policy"].get("success_rate") if isinstance(report["policy"], dict) else None
+        lines.append(
+            f"AUTO success: the coarse goal in {e['handover']} of {success['sessions']} seeded sessions "
+            f"({100 * success['success_rate']:.1f}%; looping {e['auto looping']}, gave up {e['auto gave up']}), "
+            f"handover after {success['handover_s_median']} s (median)"
+            + ("" if trained is None else f"; the policy's evaluation at export: {100 * trained:.1f}%")
+        )
     return "\n".join(lines)
 
 
@@ -202,6 +265,7 @@ def bench_main(argv: list[str]) -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds of AUTO, as fast as possible")
     parser.add_argument("--realtime-seconds", type=float, default=5.0, help="seconds of AUTO paced to the wall clock")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sessions", type=int, default=100, help="seeded sessions for AUTO's success (0: skip)")
     parser.add_argument("--json", type=pathlib.Path, help="also write the report as JSON")
     try:
         args = parser.parse_args(argv)
@@ -209,13 +273,15 @@ def bench_main(argv: list[str]) -> int:
         return int(exit_.code or 0)
     if args.seconds <= 0 or args.realtime_seconds < 0:
         raise ValueError("--seconds: must be positive (and --realtime-seconds non-negative)")
+    if args.sessions < 0:
+        raise ValueError("--sessions: must be non-negative")
     from teleop.cli import newest_policy
     from train.checkpoint import load_policy
 
     path = args.checkpoint or newest_policy()
     with tempfile.TemporaryDirectory() as tmp:
         policy = load_policy(path) if path else _fresh_policy(pathlib.Path(tmp))
-        report = run_bench(policy, args.seconds, args.realtime_seconds, args.seed)
+        report = run_bench(policy, args.seconds, args.realtime_seconds, args.seed, sessions=args.sessions)
     report["policy_path"] = str(path) if path else None
     report["command"] = "mjx-peg teleop bench " + " ".join(argv)
     print(format_report(report))

@@ -122,12 +122,16 @@ def run_main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     from mjx_peg import scene as scene_lib
     from mjx_peg.config import EnvConfig
-    from teleop.config import AutonomyConfig, MappingConfig, SessionConfig, TrialConfig
+    from teleop.config import AutonomyConfig, MappingConfig, SessionConfig
     from teleop.devices.base import DeviceError
-    from teleop.runtime import Session, SimulatedClock, paper_protocol
+    from teleop.runtime import Session, SimulatedClock
+    from teleop.study.protocol import Leg, protocol_legs
 
     if args.source == args.target and args.protocol is None:
         raise _usage_error("--target: must differ from --source")
+    if args.time_limit <= 0:
+        raise _usage_error("--time-limit: must be positive")
+    legs = protocol_legs(args.protocol) if args.protocol is not None else [Leg(0, 0, args.source, args.target)]
     if args.scale <= 0:
         raise _usage_error("--scale: must be positive")
     if not args.key_speed > 0:
@@ -168,10 +172,6 @@ def run_main(argv: list[str]) -> int:
     simulated = args.device in ("scripted", "replay")
     clock = SimulatedClock() if simulated else time.monotonic
     device = _make_device(args, model, mapping, clock)
-    if args.protocol is not None:
-        trials = paper_protocol(args.protocol, args.time_limit)
-    else:
-        trials = [TrialConfig(source_position=args.source, target_position=args.target, time_limit_s=args.time_limit)]
     log_path = args.log or pathlib.Path("runs/teleop") / time.strftime("%Y%m%d-%H%M%S.jsonl")
     hooks, recorder = [], None
     if args.record is not None:
@@ -187,19 +187,11 @@ def run_main(argv: list[str]) -> int:
         device.connect()
     except DeviceError as error:
         raise _usage_error(str(error)) from None
-    results = []
     try:
         with Session(
             device, policy, config, clock=clock, log_path=log_path, observers=observers, hooks=hooks
         ) as session:
-            if args.headless:
-                for trial in trials:
-                    result, _ = session.run_trial(trial, realtime=not simulated)
-                    results.append(result)
-                    _print_result(result)
-            else:
-                _run_in_window(session, device, trials, args, policy)
-                results = list(session.results)
+            results = _run_legs(session, device, legs, args, realtime=not simulated)
     finally:
         device.close()
         if recorder is not None:
@@ -207,32 +199,68 @@ def run_main(argv: list[str]) -> int:
     from teleop.session_log import read_log, summarize, trial_metrics
 
     for mode, row in summarize(trial_metrics(read_log(log_path))).items():
-        print(
-            f"{mode}: {row['trials']} transfers, success {row['success_rate']:.0%}, "
-            f"mean M {row['M_mm']:.0f} mm, mean T {row['T_s']:.1f} s"
-        )
+        means = f"mean M {row['M_mm']:.0f} mm, mean T {row['T_s']:.1f} s" if row["success_rate"] else "none done"
+        print(f"{mode}: {row['trials']} transfers, success {row['success_rate']:.0%}, {means}")
     print(f"session log: {log_path}")
     if recorder is not None:
         print(f"video: {args.record} ({recorder.frames} frames)")
     return 0 if all(r.success for r in results) else 1
 
 
-def result_line(result) -> str:
-    """One line of a transfer's result (printed, and shown in the window)."""
-    source = "ring" if result.source is None else str(result.source)
+def result_line(result, mode: str) -> str:
+    """One line of a transfer's result (a `teleop.study.protocol.LegResult`; printed and shown in the window)."""
     outcome = f"T {result.T_s:.2f} s" if result.success else f"failed ({result.reason})"
+    decisions = f", {result.decisions} policy decisions" if mode == "semi" else ""
     return (
-        f"transfer {result.trial + 1}: {source} -> {result.target} ({result.mode}): {outcome}, "
-        f"M {result.M_mm:.0f} mm, {result.decisions} policy decisions"
+        f"transfer {result.leg.number + 1}: {result.leg.source} -> {result.leg.target} ({mode}): {outcome}, "
+        f"M {result.M_mm:.0f} mm{decisions}"
     )
 
 
-def _print_result(result) -> None:
-    print(result_line(result), flush=True)
+def _run_legs(session, device, legs, args, realtime: bool) -> list:
+    """The legs (the paper's protocol, or one transfer), headless or in the window; their results.
+
+    In the window each leg starts when the person presses Enter, and the summary stays on
+    screen until the window is closed. Every leg starts from a defined state: the tool in
+    region A, the ring on the leg's start peg (put back there if the previous leg failed).
+    """
+    from teleop.study.protocol import run_protocol
+
+    current = {"text": ""}
+    lines: list[str] = []
+
+    def on_leg_start(leg, trial, reason):
+        text = f"Transfer {leg.number + 1} of {len(legs)}: the ring from position {leg.source} to position {leg.target}"
+        if reason == "previous leg failed":
+            text += " (put back on its start peg)"
+        current["text"] = text
+
+    def on_leg_end(result):
+        line = result_line(result, session.trial_mode)
+        print(line, flush=True)
+        lines[:] = [line]
+
+    window = None if args.headless else _open_window(session, device, args)
+    try:
+        results = run_protocol(
+            session,
+            legs,
+            time_limit_s=args.time_limit,
+            run_leg=None if window is None else lambda s: window.run_trial(current["text"]),
+            on_leg_start=on_leg_start,
+            on_leg_end=on_leg_end,
+            realtime=realtime,
+            ready=None if window is None else lambda s: window.wait_for_start(current["text"], lines),
+        )
+        if window is not None and not window.closed:
+            window.show_summary("Session summary", summary_lines(results, session.trial_mode))
+    finally:
+        if window is not None:
+            window.close()
+    return results
 
 
-def _run_in_window(session, device, trials, args, policy) -> None:
-    """The trials in the window, each started with Enter, then the summary until the window closes."""
+def _open_window(session, device, args):
     from teleop.window import SessionWindow, WindowError
 
     if hasattr(device, "help"):
@@ -241,35 +269,16 @@ def _run_in_window(session, device, trials, args, policy) -> None:
         from teleop.devices.keyboard import command_key_help
 
         help_rows = command_key_help()
-    title = f"mjx-peg teleop: {args.device}, {'semi-autonomous' if policy is not None else 'manual'}"
+    kind = "semi-autonomous" if session.autopilot is not None else "manual"
     try:
-        window = SessionWindow(session, device, help_rows=help_rows, title=title)
+        return SessionWindow(session, device, help_rows=help_rows, title=f"mjx-peg teleop: {args.device}, {kind}")
     except WindowError as error:
         raise _usage_error(str(error)) from None
-    with window:
-        lines: list[str] = []
-        ring_at = None
-        for k, trial in enumerate(trials):
-            source = trial.source_position if trial.source_position is not None else ring_at
-            where = "" if source is None else f" from position {source}"
-            instruction = f"Transfer {k + 1} of {len(trials)}: the ring{where} to position {trial.target_position}"
-            session.stage_trial(trial)
-            if not window.wait_for_start(instruction, lines):
-                break
-            session.start_trial(trial)
-            result = window.run_trial(instruction)
-            _print_result(result)
-            if result.reason == "stopped":
-                break
-            ring_at = trial.target_position if result.success else None
-            lines = [result_line(result)]
-        if not window.closed:
-            window.show_summary("Session summary", summary_lines(session.results))
 
 
-def summary_lines(results) -> list[str]:
+def summary_lines(results, mode: str) -> list[str]:
     """The window's summary: a line per transfer, then the mean M and T of the successful ones."""
-    lines = [result_line(r) for r in results]
+    lines = [result_line(r, mode) for r in results]
     done = [r for r in results if r.success]
     if done:
         mean_m = sum(r.M_mm for r in done) / len(done)

@@ -262,22 +262,6 @@ class RunStats:
         }
 
 
-def paper_protocol(repeats: int = 9, time_limit_s: float = 180.0) -> list[TrialConfig]:
-    """The paper's user-study protocol: 1 to 2, reset to region A, 2 to 3, reset, 3 to 1; `repeats` times.
-
-    The first transfer of each repeat places the ring on position 1; the others leave it where
-    the previous transfer put it (a failed transfer therefore leaves it elsewhere).
-    """
-    if repeats < 1:
-        raise ValueError("repeats: must be at least 1")
-    legs = ((1, 2), (2, 3), (3, 1))
-    return [
-        TrialConfig(source_position=source if k == 0 else None, target_position=target, time_limit_s=time_limit_s)
-        for _ in range(repeats)
-        for k, (source, target) in enumerate(legs)
-    ]
-
-
 # ---------------------------------------------------------------------------------------
 # The policy at the runtime
 # ---------------------------------------------------------------------------------------
@@ -395,7 +379,7 @@ class Session:
             session sets to its own time each tick (give the same clock to the device).
         log_path: where to write the session log (JSONL); None: no file.
         observers: called with a `SessionView` after every tick (e.g. `operator.observe`).
-        hooks: called with `(session, TickInfo)` after every tick (viewer, video recorder).
+        hooks: called with `(session, TickInfo)` after every tick (the window, the video recorder).
         autopilot: an `Autopilot` built for this scene, to reuse its compiled decision function.
 
     Use: `session.start_trial(TrialConfig(...))`, then `session.step()` per tick or

@@ -1,8 +1,8 @@
 """Headless video of a session (MuJoCo's offscreen renderer, EGL), and the overlay both displays share.
 
-`status_text` says what the viewer and the video show: the mode (AUTO / MANUAL / HOLD /
+`status_text` says what the video shows: the mode (AUTO / MANUAL / HOLD /
 CLUTCH), why a HOLD holds, d and the angle error, the target. `add_markers` draws the target
-peg and the current grasp point into a `mujoco.MjvScene` (the viewer's `user_scn`, or the
+peg and the current grasp point into a `mujoco.MjvScene` (the window's scene, or the
 offscreen renderer's scene). `VideoRecorder` is a session hook that writes frames to an .mp4
 at a fixed frame rate of session time.
 """

@@ -42,6 +42,7 @@ from teleop.video import add_markers
 
 _MM = 1e-3
 _KEY_ESCAPE, _KEY_ENTER, _KEY_KP_ENTER, _KEY_H, _KEY_F1 = 256, 257, 335, 72, 290
+_CHAR_PX, _ROW_PX, _LINE_PX = 7, 32, 23  # the normal font at 100%: ~6.3 px a character; a band's, a line's height
 MODE_COLOURS = {
     Mode.AUTO: (0.15, 0.65, 0.2),
     Mode.MANUAL: (0.1, 0.4, 0.9),
@@ -240,9 +241,14 @@ class SessionWindow:
     # ----------------------------------------------------------------------------------
     # Running
     # ----------------------------------------------------------------------------------
-    def wait_for_start(self, instruction: str, lines: Sequence[str] = ()) -> bool:
+    def wait_for_start(self, instruction: str, lines: Sequence[str] = (), session: Session | None = None) -> bool:
         """Shows `instruction` (and `lines`, e.g. the previous trial's result) until the person
-        presses Enter; returns False if the window was closed instead."""
+        presses Enter; returns False if the window was closed instead.
+
+        `session`: another session of the same scene to show from now on (one per study condition).
+        """
+        self.session = session or self.session
+        self._instruction = instruction
         self._waiting, self._start_requested = True, False
         panel = [instruction, *lines, "Press Enter to start."]
         try:
@@ -251,14 +257,20 @@ class SessionWindow:
             self._waiting = False
         return not self._closed
 
-    def run_trial(self, instruction: str = "") -> TrialResult:
+    def run_trial(self, instruction: str | None = None, session: Session | None = None) -> TrialResult:
         """Runs the session's started trial in real time until it ends or the window closes.
+
+        Args:
+            instruction: the line shown above the view (None: the one `wait_for_start` showed).
+            session: another session of the same scene (see `wait_for_start`).
 
         Returns:
             The trial's result: "stopped" if the window was closed (or Ctrl+C pressed) first.
         """
-        session = self.session
-        self._instruction = instruction
+        self.session = session = session or self.session
+        if instruction is not None:
+            self._instruction = instruction
+        self._last_info = None
         self._pacer = RealTimePacer(session, self.max_lag_s)
         try:
             self._loop(lambda: session.trial_done, running=True)
@@ -347,16 +359,15 @@ class SessionWindow:
             mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT, inset, "side view", "", self._context
         )
         self._draw_sidebar(bar, height)
-        top = height
+        top = height - 10
         if self._instruction and not panel and not self._summary:
-            top -= 44
-            self._banner(view, top, self._instruction, (0.12, 0.3, 0.55))
-        lines = [t for t in (getattr(o, "text", lambda _: "")(session) for o in self.overlays) if t]
-        for line in lines:
-            top -= 36
-            self._banner(view, top, line, (0.1, 0.35, 0.15))
+            top = self._banner(view, top, self._instruction, (0.12, 0.3, 0.55)) - 4
+        for overlay in self.overlays:
+            line = getattr(overlay, "text", lambda _: "")(session)
+            if line:
+                top = self._banner(view, top, line, (0.1, 0.35, 0.15)) - 4
         if time.perf_counter() < self._flash_until:
-            self._banner(view, top - 52, self._flash_text, (0.75, 0.1, 0.1))
+            self._banner(view, top - 8, self._flash_text, (0.75, 0.1, 0.1))
         if panel:
             self._draw_panel(view, panel)
         if self._summary:
@@ -412,9 +423,14 @@ class SessionWindow:
         mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, 2.0, tip, foot)
         scene.ngeom += 1
 
-    def _banner(self, view: mujoco.MjrRect, top: int, text: str, colour: tuple[float, float, float]) -> None:
-        rect = mujoco.MjrRect(view.left + 10, top - 40, view.width - 20, 36)
-        mujoco.mjr_label(rect, mujoco.mjtFont.mjFONT_NORMAL, text, *colour, 0.9, 1.0, 1.0, 1.0, self._context)
+    def _banner(self, view: mujoco.MjrRect, top: int, text: str, colour: tuple[float, float, float]) -> int:
+        """Draws `text` in a band (wrapped to the view's width) below `top`; returns the band's bottom."""
+        lines = textwrap.wrap(text, width=max(20, (view.width - 40) // _CHAR_PX)) or [""]
+        for line in lines:
+            rect = mujoco.MjrRect(view.left + 10, top - _ROW_PX, view.width - 20, _ROW_PX)
+            mujoco.mjr_label(rect, mujoco.mjtFont.mjFONT_NORMAL, line, *colour, 0.9, 1.0, 1.0, 1.0, self._context)
+            top -= _ROW_PX
+        return top
 
     def status_rows(self) -> list[tuple[str, str]]:
         """The sidebar's measurements: d, angle, height above the board, target, time, real-time factor."""
@@ -480,21 +496,27 @@ class SessionWindow:
             )
 
     def _draw_panel(self, view: mujoco.MjrRect, lines: Sequence[str]) -> None:
-        row_h = 36
-        top = view.bottom + view.height // 2 + row_h * len(lines) // 2
+        inner = mujoco.MjrRect(view.left + view.width // 10, 0, view.width * 4 // 5, view.height)
+        wrapped = [textwrap.wrap(line, width=max(20, (inner.width - 40) // _CHAR_PX)) or [""] for line in lines]
+        top = view.bottom + view.height // 2 + _ROW_PX * sum(map(len, wrapped)) // 2
         for k, line in enumerate(lines):
-            rect = mujoco.MjrRect(view.left + view.width // 10, top - (k + 1) * row_h, view.width * 4 // 5, row_h)
-            colour = (0.1, 0.1, 0.12) if k else (0.12, 0.3, 0.55)
-            mujoco.mjr_label(rect, mujoco.mjtFont.mjFONT_NORMAL, line, *colour, 0.9, 1.0, 1.0, 1.0, self._context)
+            top = self._banner(inner, top, line, (0.1, 0.1, 0.12) if k else (0.12, 0.3, 0.55))
 
     def _draw_summary(self, view: mujoco.MjrRect) -> None:
-        rect = mujoco.MjrRect(view.left + view.width // 12, view.height // 6, view.width * 5 // 6, view.height * 2 // 3)
+        rows = len(self._summary)
+        height = min(view.height - 40, rows * _LINE_PX + 20)
+        rect = mujoco.MjrRect(view.left + view.width // 16, (view.height - height) // 2, view.width * 7 // 8, height)
         mujoco.mjr_rectangle(rect, 0.08, 0.08, 0.1, 0.92)
-        mujoco.mjr_overlay(
-            mujoco.mjtFont.mjFONT_NORMAL,
-            mujoco.mjtGridPos.mjGRID_TOPLEFT,
-            mujoco.MjrRect(rect.left + 10, rect.bottom, rect.width - 20, rect.height - 10),
-            "\n".join(self._summary),
-            "",
-            self._context,
-        )
+        top = rect.bottom + rect.height - 10
+        for line in self._summary:  # one overlay a line: MuJoCo cuts an overlay's text at 500 characters
+            top -= _LINE_PX
+            if top < rect.bottom:
+                break
+            mujoco.mjr_overlay(
+                mujoco.mjtFont.mjFONT_NORMAL,
+                mujoco.mjtGridPos.mjGRID_TOPLEFT,
+                mujoco.MjrRect(rect.left + 10, top, rect.width - 20, _LINE_PX),
+                line,
+                "",
+                self._context,
+            )

@@ -142,3 +142,13 @@ def test_config_validation():
         AutonomyConfig(allow_auto=False)
     with pytest.raises(ValueError, match="stale_after_s"):
         AutonomyConfig(stale_after_s=0.0)
+
+
+def test_a_looping_policy_hands_over_with_its_reason():
+    config = AutonomyConfig()
+    state, _ = run(config, initial_state(config), [sample(0.0)])
+    state, events = run(config, state, [sample(DT)], auto_looping=True)
+    assert events == [("auto looping",)] and state.mode is Mode.HOLD and state.hold_reason == "auto looping"
+    # The person takes over from there as from a handover.
+    state, events = run(config, state, [sample(2 * DT, x=30.0)])
+    assert events == [("override",)] and state.mode is Mode.MANUAL

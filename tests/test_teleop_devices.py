@@ -397,7 +397,7 @@ def test_pedal_events_clutch_and_taps():
 
 
 def test_key_commands_toggle_hold_and_grip():
-    commands = KeyCommands()
+    commands = KeyCommands(clutch_mode="toggle")
     commands.on_key("space")
     assert commands.clutch
     commands.on_key("space", "release")  # key-down-only callbacks: a toggle ignores releases
@@ -410,8 +410,10 @@ def test_key_commands_toggle_hold_and_grip():
     assert commands.grip == 0.75
     commands.on_key("enter")
     assert commands.take_request_auto() and not commands.take_request_auto()
-    hold = KeyCommands(clutch_mode="hold")
+    hold = KeyCommands()  # the default: the clutch is on while its key is down
     hold.on_key("space", "press")
+    assert hold.clutch
+    hold.on_key("space", "repeat")
     assert hold.clutch
     hold.on_key("space", "release")
     assert not hold.clutch
@@ -420,30 +422,68 @@ def test_key_commands_toggle_hold_and_grip():
         key_code("hyperspace")
 
 
-def test_keyboard_mouse_device_steps_and_turns():
-    clock = iter(np.arange(100.0))
-    keyboard = KeyboardMouseDevice(step_mm=2.0, step_deg=5.0, clock=lambda: next(clock))
-    for key in ("right", "right", "up", "page_up"):
-        assert keyboard.on_key(key)
-    for _ in range(18):
-        keyboard.on_key(key_code("u"))  # roll +5 degrees, GLFW code as the viewer sends it
+class ManualClock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_held_keys_move_the_virtual_controller_at_their_speed():
+    clock = ManualClock()
+    keyboard = KeyboardMouseDevice(speed_mm_s=60.0, angular_speed_deg_s=90.0, fine_factor=0.2, clock=clock)
+    assert keyboard.on_key("right", "press")
+    clock.now = 0.5
+    np.testing.assert_allclose(keyboard.latest().position_mm, [30.0, 0.0, 0.0])  # moving while held
+    keyboard.on_key("up", "press", t=1.0)  # two keys: a diagonal
+    keyboard.on_key("right", "repeat", t=1.2)  # GLFW's auto-repeat changes nothing
+    keyboard.on_key("right", "release", t=1.5)
+    keyboard.on_key("up", "release", t=2.0)
+    clock.now = 5.0
+    sample = keyboard.latest()
+    assert isinstance(sample, ControllerSample) and sample.timestamp_s == 5.0
+    np.testing.assert_allclose(sample.position_mm, [90.0, 60.0, 0.0])  # stopped at the releases
+    keyboard.on_key("tab", t=5.0)  # fine speeds
+    assert keyboard.fine
+    keyboard.on_key("page_down", "press", t=5.0)
+    keyboard.on_key("page_down", "release", t=6.0)
+    keyboard.on_key(key_code("u"), "press", t=6.0)  # roll +, the GLFW code as the window sends it
+    keyboard.on_key(key_code("u"), "release", t=11.0)
+    clock.now = 12.0
+    sample = keyboard.latest()
+    np.testing.assert_allclose(sample.position_mm, [90.0, 60.0, -12.0])
+    assert quat_angle_deg(sample.orientation_wxyz, quat_from_rotvec([0, 0, np.radians(90)])) < 1e-9
+    # Held, then focus lost: the window calls release_all, and nothing moves any more.
+    keyboard.on_key("tab", t=12.0)
+    keyboard.on_key("left", "press", t=12.0)
+    keyboard.release_all(t=13.0)
+    clock.now = 20.0
+    np.testing.assert_allclose(keyboard.latest().position_mm, [30.0, 60.0, -12.0])
     assert not keyboard.on_key("f12")
     keyboard.on_key("space")
     keyboard.on_key("enter")
     sample = keyboard.latest()
-    assert isinstance(sample, ControllerSample) and sample.timestamp_s == 0.0
-    np.testing.assert_allclose(sample.position_mm, [4.0, 2.0, 2.0])
-    assert quat_angle_deg(sample.orientation_wxyz, quat_from_rotvec([0, 0, np.radians(90)])) < 1e-9
-    assert sample.clutch and sample.request_auto
-    assert not keyboard.latest().request_auto
-    keyboard.on_key("-")  # halve the steps
-    keyboard.on_key("left")
+    assert sample.clutch and sample.request_auto and not keyboard.latest().request_auto
     keyboard.on_mouse_drag(10, -5)
     keyboard.on_scroll(-1)
-    np.testing.assert_allclose(keyboard.latest().position_mm, [4.0 - 1.0 + 2.0, 2.0 + 1.0, 2.0 - 1.0])
+    np.testing.assert_allclose(keyboard.latest().position_mm, [32.0, 61.0, -14.0])
     keyboard.on_mouse_drag(0, 0, button="right")
     with pytest.raises(ValueError, match="button"):
         keyboard.on_mouse_drag(1, 1, button="middle")
+    with pytest.raises(ValueError, match="fine_factor"):
+        KeyboardMouseDevice(fine_factor=0.0)
+
+
+def test_key_help_lists_every_binding_with_the_tools_speeds():
+    from teleop.devices.keyboard import key_help
+
+    rows = dict(key_help(speed_mm_s=60.0, fine_factor=0.2, scale=0.5))
+    assert rows["Left / Right"] == "move x - / +"
+    assert rows["Page Down / Page Up"] == "lower / raise"
+    assert rows["Tab"] == "fine 6 / coarse 30 mm/s"
+    assert rows["Space"] == "clutch (hold)" and rows["Enter"] == "hand back to the policy (AUTO)"
+    assert len(rows) == 11
 
 
 # --- The handheld and webcam controllers ----------------------------------------------------

@@ -5,6 +5,7 @@ policy, MuJoCo (C) physics with contacts, the shared renderer; faults; video; th
 """
 
 import dataclasses
+import itertools
 import math
 import pathlib
 
@@ -21,7 +22,7 @@ from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
 from teleop.devices.base import Device, DeviceError
 from teleop.devices.replay import ReplayDevice
 from teleop.devices.scripted import OperatorConfig, ScriptedOperator
-from teleop.runtime import Autopilot, Session, SimulatedClock
+from teleop.runtime import Autopilot, RealTimePacer, Session, SimulatedClock
 from teleop.session_log import override_latencies, read_log, trial_metrics
 
 MANUAL = SessionConfig(autonomy=AutonomyConfig(start_mode="manual", allow_auto=False))
@@ -126,6 +127,149 @@ def test_auto_uses_the_env_mdp_and_its_pixels(env, policy, autopilot):
     frame = np.asarray(jax.jit(renderer.frame)(*geom_poses(session.data)))
     np.testing.assert_array_equal(autopilot.obs, np.repeat(frame[..., None], 4, axis=-1))
     session.close()
+
+
+class StillHand(Device):
+    """A hand that never moves (AUTO is never overridden)."""
+
+    name = "still hand"
+
+    def __init__(self, clock):
+        self.clock = clock
+
+    def latest(self):
+        from teleop.devices.base import ControllerSample
+
+        return ControllerSample(self.clock(), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+class ScriptedPilot(Autopilot):
+    """The real autopilot (frames, stack, measurements) whose network is replaced by a list of actions."""
+
+    def __init__(self, autopilot: Autopilot, actions):
+        self.__dict__.update(autopilot.__dict__)
+        self.actions = list(actions)
+        self.fresh_calls = []
+
+    def decide(self, data, fresh):
+        self.fresh_calls.append(fresh)
+        _, d, angle, latency = super().decide(data, fresh)
+        return self.actions.pop(0), d, angle, latency
+
+
+def still_session(policy, autopilot, config=SEMI):
+    clock = SimulatedClock()
+    return Session(StillHand(clock), policy, config, clock=clock, autopilot=autopilot)
+
+
+def auto_ticks(session, until_event, limit=2000):
+    ticks = []
+    for _ in range(limit):
+        info = session.step()
+        ticks.append((info, session.command))
+        if until_event in info.events:
+            break
+    return ticks
+
+
+def test_auto_travels_each_action_at_its_speed_limit_and_decides_on_settled_frames(policy, autopilot):
+    actions = [26, 26, 4, 13, 0]  # (+6, +8, +10), again, (-6, 0, 0), no move, (-6, -8, -10)
+    pilot = ScriptedPilot(autopilot, actions + [13] * 50)
+    session = still_session(policy, pilot)
+    session.start_trial(TRIAL)
+    start = session.command
+    ticks = auto_ticks(session, "auto looping")
+    decided = [(k, info.action) for k, (info, _) in enumerate(ticks) if info.action is not None]
+    assert [a for _, a in decided[:5]] == actions
+    assert pilot.fresh_calls[:2] == [True, False]  # a new frame stack when AUTO engages, then pushed frames
+    auto = SEMI.autonomy
+    limit_mm = auto.auto_speed_mm_s * session.dt + 1e-9
+    limit_deg = auto.auto_angular_speed_deg_s * session.dt + 1e-9
+    commands = [start] + [c for _, c in ticks]  # commands[j + 1]: the command after tick j
+    for a, b in itertools.pairwise(commands):
+        assert np.linalg.norm(b.position_mm - a.position_mm) <= limit_mm
+        assert np.abs(b.angles_deg - a.angles_deg).max() <= limit_deg
+    # Between two decisions: the move to the new setpoint, then auto_settle_ticks holding still.
+    setpoint = np.array([*commands[decided[0][0] + 1].position_mm[:2], commands[decided[0][0] + 1].angles_deg[0]])
+    for (k, action), (k_next, _) in itertools.pairwise(decided):
+        step = session.auto_setpoint(setpoint, action) - setpoint  # the env's step, clamped to the workspace
+        setpoint = setpoint + step
+        arrived = commands[k_next + 1]
+        np.testing.assert_allclose([*arrived.position_mm[:2], arrived.angles_deg[0]], setpoint, atol=1e-6)
+        moved = [not commands[j + 1].close_to(commands[j], 1e-9) for j in range(k + 1, k_next + 1)]
+        travel = sum(moved)
+        assert moved == [True] * travel + [False] * (len(moved) - travel)  # one move, then still
+        needed = max(np.linalg.norm(step[:2]) / limit_mm, abs(step[2]) / limit_deg)
+        assert travel in (math.ceil(needed - 1e-6), math.ceil(needed - 1e-6) + 1)
+        assert len(moved) - travel == auto.auto_settle_ticks + (0 if travel else 1)
+    session.close()
+
+
+def test_a_looping_policy_hands_over_instead_of_flipping(policy, autopilot, tmp_path):
+    # Right, left, right, left ...: after the last 4 setpoints repeat, the policy would see its
+    # frames again and flip forever.
+    pilot = ScriptedPilot(autopilot, [22, 4] * 20)
+    clock = SimulatedClock()
+    session = Session(StillHand(clock), policy, SEMI, clock=clock, autopilot=pilot, log_path=tmp_path / "l.jsonl")
+    session.start_trial(TRIAL)
+    ticks = auto_ticks(session, "auto looping")
+    info, command = ticks[-1]
+    assert "auto looping" in info.events and info.mode is Mode.HOLD and info.hold_reason == "auto looping"
+    # Setpoints A, B, A, B, A, B: the sixth decision sees the window (A, B, A, B) again and is refused.
+    assert len(session.autopilot.actions) == 40 - 6 and session.autopilot.actions[0] == 22
+    assert session._decisions == 5
+    # It stays where it is until the person moves.
+    for _ in range(10):
+        assert session.step().mode is Mode.HOLD
+    assert session.command.close_to(command)
+    session.close()
+    events = [e for r in read_log(tmp_path / "l.jsonl") if r["type"] == "tick" for e in r["events"]]
+    assert events.count("auto looping") == 1
+
+
+def test_the_pacer_drops_and_reports_a_lag(policy, autopilot, tmp_path):
+    wall = [0.0]
+    session = Session(
+        StillHand(SimulatedClock()), None, MANUAL, log_path=tmp_path / "l.jsonl"
+    )  # the ticks' own clock does not matter to the pacer
+    session.start_trial(TRIAL)
+    pacer = RealTimePacer(session, max_lag_s=0.1, wall=lambda: wall[0])
+    assert pacer.due() and pacer.catch_up() is None
+    session.step()
+    assert not pacer.due() and pacer.wait_s() == pytest.approx(session.dt)
+    wall[0] = 0.5  # the computer stalled for half a second
+    assert pacer.catch_up() == pytest.approx(0.5 - session.dt)
+    assert pacer.lag_s() == pytest.approx(0.0) and pacer.behind_events == 1
+    info = session.step()
+    assert info.events[0] == f"behind real time by {0.5 - session.dt:.2f} s"
+    assert pacer.real_time_factor() == pytest.approx(2 * session.dt / 0.5)
+    session.close()
+
+
+def test_t_is_the_wall_clock_in_a_live_session_and_session_time_otherwise(model, tmp_path):
+    import time
+
+    from teleop.devices.keyboard import KeyboardMouseDevice
+    from teleop.session_log import trial_metrics
+
+    device = KeyboardMouseDevice()  # time.monotonic: a live device
+    session = Session(device, None, MANUAL, clock=time.monotonic, log_path=tmp_path / "live.jsonl")
+    assert session.live
+    session.start_trial(dataclasses.replace(TRIAL, time_limit_s=0.2))
+    start = time.monotonic()
+    time.sleep(0.3)  # the person waits: 0.3 s of their time, no tick yet
+    session.step()
+    session.stop_trial()
+    session.close()
+    records = read_log(tmp_path / "live.jsonl")
+    header = records[0]
+    assert header["timebase"] == "wall"
+    end = next(r for r in records if r["type"] == "trial_end")
+    begin = next(r for r in records if r["type"] == "trial_start")
+    assert end["wall_s"] - begin["wall_s"] == pytest.approx(time.monotonic() - start, abs=0.05)
+    assert end["session_s"] == pytest.approx(session.dt)
+    (metrics,) = trial_metrics(records)
+    assert metrics.duration_s == pytest.approx(session.dt)
 
 
 # ---------------------------------------------------------------------------------------
@@ -265,23 +409,45 @@ def test_faults_hold_log_and_recover_without_a_jump(model):
 # ---------------------------------------------------------------------------------------
 # The command line (headless video included)
 # ---------------------------------------------------------------------------------------
-def test_cli_headless_manual_session_records_a_video(tmp_path, capsys):
-    import cv2
+def test_cli_headless_session_records_a_video_without_a_display_or_any_variable(tmp_path):
+    import os
+    import subprocess
+    import sys
 
-    from mjx_peg.cli import main
+    import cv2
 
     video, log = tmp_path / "out.mp4", tmp_path / "session.jsonl"
     argv = ["teleop", "--mode", "manual", "--device", "scripted", "--headless", "--record", str(video)]
-    assert main([*argv, "--log", str(log), "--time-limit", "30"]) == 0
-    out = capsys.readouterr().out
-    assert "transfer 1: 1 -> 2 (manual): T " in out and f"session log: {log}" in out
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "MUJOCO_GL")}
+    result = subprocess.run(
+        [sys.executable, "-m", "mjx_peg.cli", *argv, "--log", str(log), "--time-limit", "30"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "transfer 1: 1 -> 2 (manual): T " in result.stdout and f"session log: {log}" in result.stdout
     (metrics,) = trial_metrics(read_log(log))
     assert metrics.success
     capture = cv2.VideoCapture(str(video))
     frames = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
     ok, frame = capture.read()
-    assert ok and frame.shape == (480, 640, 3)
+    assert ok and frame.shape == (480, 640, 3) and frame.std() > 10  # a picture, not a blank
     assert frames == pytest.approx(25 * metrics.T_s, abs=2)  # 25 frames per simulated second
+
+
+def test_mujoco_gl_defaults_to_egl_only_without_a_display_and_without_a_choice():
+    from mjx_peg.gl_backend import apply_default_backend, headless_backend
+
+    assert headless_backend({}, "linux") == "egl"
+    assert headless_backend({"DISPLAY": ":0"}, "linux") is None
+    assert headless_backend({"WAYLAND_DISPLAY": "wayland-0"}, "linux") is None
+    assert headless_backend({"MUJOCO_GL": "osmesa"}, "linux") is None  # the user's choice is kept
+    assert headless_backend({}, "darwin") is None
+    environ = {}
+    assert apply_default_backend(environ, "linux") and environ == {"MUJOCO_GL": "egl"}
+    assert not apply_default_backend(environ, "linux")
 
 
 @pytest.mark.parametrize(
@@ -290,7 +456,7 @@ def test_cli_headless_manual_session_records_a_video(tmp_path, capsys):
         (["--checkpoint", "{tmp}/missing", "--device", "scripted"], "checkpoint {tmp}/missing: no such file"),
         (["--checkpoint", "{tmp}/corrupt", "--device", "scripted"], "checkpoint {tmp}/corrupt/policy.json: malformed"),
         (["--mode", "manual", "--device", "replay", "--replay-log", "{tmp}/x.jsonl"], "session log {tmp}/x.jsonl"),
-        (["--mode", "manual", "--device", "keyboard"], "--device keyboard needs the viewer"),
+        (["--mode", "manual", "--device", "keyboard"], "--device keyboard needs the window"),
         (["--mode", "manual", "--device", "webcam", "--camera", "{tmp}/no-camera"], "camera {tmp}/no-camera"),
         (["--device", "scripted", "--source", "2", "--target", "2"], "--target: must differ"),
     ],
@@ -309,10 +475,13 @@ def test_cli_bad_input_exits_2_with_one_line(argv, message, tmp_path, capsys):
 def test_bench_reports_latency_and_real_time_factor(policy, autopilot):
     from teleop.bench import format_report, run_bench
 
-    report = run_bench(policy, auto_seconds=1.0, realtime_seconds=0.0, autopilot=autopilot)
+    report = run_bench(policy, auto_seconds=1.0, realtime_seconds=0.0, autopilot=autopilot, sessions=2)
     auto = report["auto"]
-    assert auto["ticks"] == 50 and auto["decision_latency"]["count"] >= 45
+    # Paced AUTO decides once per move: a 10 mm step at 50 mm/s and a settling tick, 11 ticks.
+    assert auto["ticks"] == 50 and auto["decision_latency"]["count"] >= 4
     assert auto["real_time_factor"] > 0 and report["manual"]["success"]
+    success = report["auto_success"]
+    assert success["sessions"] == 2 and sum(success["endings"].values()) == 2
     print("\n" + format_report(report))
 
 

@@ -8,8 +8,9 @@
 
 `run` guides one participant through the protocol (1 to 2, reset to region A, 2 to 3, reset,
 3 to 1; `--repeats` times) in the interactive runtime, with each leg's instruction printed and
-shown in the viewer; `simulate` runs simulated participants (`teleop.study.operator_model`)
-headless; `report` prints Table 1 and saves Fig. 2(b). Results go to
+shown in the window (`teleop.window`: each leg starts when the participant presses Enter, and
+the summary stays on screen until the window is closed); `simulate` runs simulated
+participants (`teleop.study.operator_model`) headless; `report` prints Table 1 and saves Fig. 2(b). Results go to
 STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten. Bad input: exit status 2 with a
 one-line message naming it.
 """
@@ -77,6 +78,7 @@ def _run_parser() -> argparse.ArgumentParser:
     parser.add_argument("--time-limit", type=float, default=180.0, help="seconds per leg before it fails")
     parser.add_argument("--seed", type=int, default=0, help="seed of the ring's yaw and the tool's start")
     parser.add_argument("--scale", type=float, default=0.5, help="motion scaling: tool mm per controller mm")
+    parser.add_argument("--key-speed", type=float, default=30.0, help="--device keyboard: tool speed (mm/s), coarse")
     parser.add_argument("--calibration", type=pathlib.Path, help="camera-to-scene calibration JSON (its rotation)")
     parser.add_argument("--position-only", action="store_true", help="ignore orientation (no IMU, colour marker)")
     hardware = parser.add_argument_group("hardware (--device handheld|webcam)")
@@ -121,7 +123,13 @@ def run_main(argv: list[str]) -> int:
     if args.time_limit <= 0:
         raise _usage_error("--time-limit: must be positive")
     if args.device == "keyboard" and args.headless:
-        raise _usage_error("--device keyboard needs the viewer window (drop --headless)")
+        raise _usage_error("--device keyboard needs the window (drop --headless)")
+    if not args.headless:
+        from teleop.window import display_problem
+
+        problem = display_problem()
+        if problem:
+            raise _usage_error(problem)
     simulated = args.device in SIMULATED_DEVICES
     results_lib.open_study(args.study_dir, simulated)  # refuses a study of the other kind before anything runs
     policy, policy_path = _load_policy(args.checkpoint) if args.condition == "semi" else (None, None)
@@ -167,14 +175,7 @@ def run_main(argv: list[str]) -> int:
         outcome = f"T {result.T_s:.1f} s" if result.success else f"failed ({result.reason})"
         print(f"  -> {outcome}, M {result.M_mm:.0f} mm", flush=True)
 
-    run_leg = None
-    if not args.headless:
-        from teleop.viewer import run_viewer
-
-        def run_leg(session):
-            return run_viewer(
-                session, key_callback=getattr(device, "on_key", None), overlays=overlays, instructions=current["text"]
-            )
+    window = None if args.headless else _StudyWindow(device, overlays, args, condition)
 
     try:
         device.connect()
@@ -198,26 +199,75 @@ def run_main(argv: list[str]) -> int:
             clock=clock,
             observers=[device.observe] if hasattr(device, "observe") else [],
             hooks=hooks,
-            run_leg=run_leg,
+            run_leg=None if window is None else window.run_leg,
             on_leg_start=on_leg_start,
             on_leg_end=on_leg_end,
             realtime=args.headless and not simulated,
             extra=extra,
+            ready=None if window is None else lambda session: window.ready(session, current["text"]),
         )
+        s = payload["summary"]
+        t_mean = "n/a" if s["T_s_mean"] is None else f"{s['T_s_mean']:.1f} s"
+        summary = (
+            f"{label}{condition}: {s['procedures_complete']}/{s['procedures']} procedures complete, "
+            f"mean M {s['M_mm_mean']:.0f} mm, mean T {t_mean} per procedure; {s['legs_failed']} legs failed"
+        )
+        if window is not None:
+            window.summary(summary)
     finally:
         device.close()
         if recorder is not None:
             recorder.close()
-    s = payload["summary"]
-    t_mean = "n/a" if s["T_s_mean"] is None else f"{s['T_s_mean']:.1f} s"
-    print(
-        f"{label}{condition}: {s['procedures_complete']}/{s['procedures']} procedures complete, "
-        f"mean M {s['M_mm_mean']:.0f} mm, mean T {t_mean} per procedure; {s['legs_failed']} legs failed"
-    )
+        if window is not None:
+            window.close()
+    print(summary)
     print(f"results: {folder / 'results.json'}\nsession log: {folder / 'session.jsonl'}")
     if recorder is not None:
         print(f"video: {args.record} ({recorder.frames} frames)")
     return 0
+
+
+class _StudyWindow:
+    """The study's legs in one window: each starts with Enter, shows its result, then the summary."""
+
+    def __init__(self, device, overlays, args, condition: str):
+        self.device, self.overlays, self.condition = device, overlays, condition
+        self.scale = args.scale
+        self.title = f"mjx-peg study: participant {args.participant}, {condition}"
+        self.window = None
+        self.lines: list[str] = []
+
+    def ready(self, session, instruction: str) -> bool:
+        if self.window is None:
+            from teleop.window import SessionWindow, WindowError
+
+            if hasattr(self.device, "help"):
+                rows = self.device.help(self.scale)
+            else:
+                from teleop.devices.keyboard import command_key_help
+
+                rows = command_key_help()
+            try:
+                self.window = SessionWindow(
+                    session, self.device, help_rows=rows, overlays=self.overlays, title=self.title
+                )
+            except WindowError as error:
+                raise _usage_error(str(error)) from None
+        return self.window.wait_for_start(instruction, self.lines, session=session)
+
+    def run_leg(self, session):
+        result = self.window.run_trial(session=session)
+        outcome = f"T {result.T_s:.1f} s" if result.success else f"failed ({result.reason})"
+        self.lines = [f"last transfer: {outcome}, M {result.M_mm:.0f} mm"]
+        return result
+
+    def summary(self, line: str) -> None:
+        if self.window is not None and not self.window.closed:
+            self.window.show_summary("Study session summary", [line])
+
+    def close(self) -> None:
+        if self.window is not None:
+            self.window.close()
 
 
 def _make_device(args, model, mapping, clock, condition):

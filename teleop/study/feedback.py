@@ -4,7 +4,7 @@ After the policy's coarse control hands over, the person has to work out how the
 against the ring before the precision part (the paper's Discussion). `GraspPoseOverlay` shows
 where the jaws should close: two translucent jaws straddling the wall nearest the tip, their
 opening axis along the wall's normal, and a line from the tip to the grasp point. It draws into
-a `mujoco.MjvScene` (the viewer's `user_scn` or the video recorder's scene: both take
+a `mujoco.MjvScene` (the window's scene or the video recorder's: both take
 `overlays`), and gives a line of text (the roll still to turn, the distance still to go).
 
 In the operator model the feedback shortens the identification phase after the handover
@@ -139,7 +139,7 @@ class GraspPoseOverlay:
         )
 
     def text(self, session) -> str:
-        """One line for the viewer or the video: the roll still to turn and the distance still to go."""
+        """One line for the window or the video: the roll still to turn and the distance still to go."""
         if not self.active(session):
             return ""
         pose = grasp_pose(session)

@@ -123,6 +123,7 @@ def run_protocol(
     on_leg_start: Callable[[Leg, TrialConfig, str | None], None] | None = None,
     on_leg_end: Callable[[LegResult], None] | None = None,
     realtime: bool = False,
+    ready: Callable[[object], bool] | None = None,
 ) -> list[LegResult]:
     """Takes a session through the legs; returns one `LegResult` per leg run.
 
@@ -131,10 +132,13 @@ def run_protocol(
         legs: the protocol (`protocol_legs`).
         time_limit_s: a leg fails if it is not complete after this long.
         run_leg: runs one started trial to its end and returns its `TrialResult` (e.g. in the
-            viewer); None: `session.run(realtime)`.
+            window); None: `session.run(realtime)`.
         on_leg_start: told of each leg before it starts (instructions for a person).
         on_leg_end: told of each leg's result.
         realtime: pace the default runner to the wall clock.
+        ready: called with the session once the leg's start is staged (ring and instrument in
+            place) and before its clock starts; it may wait for the person (the window waits
+            for Enter). False: the person stopped (the leg is recorded as "stopped").
 
     A leg ended as "stopped" (the window closed) ends the protocol.
     """
@@ -143,9 +147,14 @@ def run_protocol(
         trial, reason = leg_trial(session, leg, results[-1] if results else None, time_limit_s)
         if on_leg_start is not None:
             on_leg_start(leg, trial, reason)
+        session.stage_trial(trial)
+        go = ready is None or ready(session)
         session.start_trial(trial)
         start_s = session.time_s
-        result = run_leg(session) if run_leg is not None else session.run(realtime=realtime)[0]
+        if not go:
+            result = session.stop_trial()
+        else:
+            result = run_leg(session) if run_leg is not None else session.run(realtime=realtime)[0]
         if result is None:
             result = session.stop_trial()
         leg_result = LegResult(

@@ -1,6 +1,6 @@
 """Running study sessions: one participant, one condition, the whole protocol, into the study folder.
 
-`run_study_session` is shared by the real study (`mjx-peg study run`, a person in the viewer)
+`run_study_session` is shared by the real study (`mjx-peg study run`, a person in the window)
 and the simulated one; `simulate_study` draws N simulated participants (`operator_model`) and
 runs each through every condition, headless on CPU, reusing one compiled `Autopilot`.
 """
@@ -70,6 +70,7 @@ def run_study_session(
     on_leg_end: Callable | None = None,
     realtime: bool = False,
     extra: Callable[[], dict] | None = None,
+    ready: Callable | None = None,
 ) -> tuple[pathlib.Path, dict]:
     """Runs the protocol for one participant in one condition; writes session.jsonl and results.json.
 
@@ -116,6 +117,7 @@ def run_study_session(
             on_leg_start=on_leg_start,
             on_leg_end=on_leg_end,
             realtime=realtime,
+            ready=ready,
         )
     payload = results_lib.results_payload(
         participant=participant,
