@@ -467,6 +467,7 @@ class Session:
         else:
             self.autopilot = None
         self.meter = self.autopilot.meter if self.autopilot is not None else GraspMeter(self.model)
+        self.meter(self.data)  # compile now: the first tick would stall a live session
         self._rng = np.random.default_rng(config.seed)
         self.log = SessionLog(log_path, config.log_flush_s) if log_path is not None else None
         if self.log is not None:

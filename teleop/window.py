@@ -272,10 +272,7 @@ class SessionWindow:
             self._instruction = instruction
         self._last_info = None
         self._pacer = RealTimePacer(session, self.max_lag_s)
-        try:
-            self._loop(lambda: session.trial_done, running=True)
-        except KeyboardInterrupt:
-            self._closed = True
+        self._loop(lambda: session.trial_done, running=True)
         result = session.stop_trial()  # "stopped" unless the trial ended by itself
         pacer, self._pacer = self._pacer, None
         session.write_record(
@@ -298,6 +295,13 @@ class SessionWindow:
         self._loop(lambda: False)
 
     def _loop(self, until: Callable[[], bool], running: bool = False, panel: Sequence[str] = ()) -> None:
+        """Events, due ticks and frames until `until()` or the window closes (Ctrl+C closes it too)."""
+        try:
+            self._run_loop(until, running, panel)
+        except KeyboardInterrupt:
+            self._closed = True
+
+    def _run_loop(self, until: Callable[[], bool], running: bool, panel: Sequence[str]) -> None:
         glfw, session = self._glfw, self.session
         next_frame = 0.0
         while not self._closed and not until():
