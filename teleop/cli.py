@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import pathlib
 import sys
+import textwrap
 import time
 
 DEVICES = ("handheld", "webcam", "keyboard", "replay", "scripted")
@@ -41,8 +42,12 @@ def _key_map_text() -> str:
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjx-peg teleop",
-        description="Semi-autonomous peg transfer: the policy approaches (AUTO), you take over by moving "
-        "the controller (MANUAL), a pedal or key hands back. Subcommands: bench, calibrate.",
+        description=textwrap.fill(
+            "Semi-autonomous peg transfer: the policy approaches (AUTO), you take over by moving the "
+            "controller (MANUAL), a pedal or key hands back. In the window, Enter starts each transfer. "
+            "Subcommands: bench, calibrate.",
+            width=78,
+        ),
         epilog=_key_map_text(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -482,7 +482,7 @@ def test_key_help_lists_every_binding_with_the_tools_speeds():
     assert rows["Left / Right"] == "move x - / +"
     assert rows["Page Down / Page Up"] == "lower / raise"
     assert rows["Tab"] == "fine 6 / coarse 30 mm/s"
-    assert rows["Space"] == "clutch (hold)" and rows["Enter"] == "hand back to the policy (AUTO)"
+    assert rows["Space"] == "clutch (hold)" and rows["Enter"] == "start a transfer; hand back to AUTO"
     assert len(rows) == 11
 
 

@@ -233,7 +233,7 @@ def command_key_help(commands: CommandKeys = CommandKeys()) -> list[tuple[str, s
         (_key_name(commands.clutch), "clutch (hold)"),
         (_key_name(commands.grip_toggle), "close / open the jaws"),
         (f"{_key_name(commands.grip_open)} / {_key_name(commands.grip_close)}", "open / close the jaws a little"),
-        (_key_name(commands.request_auto), "hand back to the policy (AUTO)"),
+        (_key_name(commands.request_auto), "start a transfer; hand back to AUTO"),
     ]
 
 

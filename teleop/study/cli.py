@@ -124,15 +124,15 @@ def run_main(argv: list[str]) -> int:
         raise _usage_error("--time-limit: must be positive")
     if args.device == "keyboard" and args.headless:
         raise _usage_error("--device keyboard needs the window (drop --headless)")
+    simulated = args.device in SIMULATED_DEVICES
+    results_lib.open_study(args.study_dir, simulated)  # refuses a study of the other kind before anything runs
+    policy, policy_path = _load_policy(args.checkpoint) if args.condition == "semi" else (None, None)
     if not args.headless:
         from teleop.window import display_problem
 
         problem = display_problem()
         if problem:
             raise _usage_error(problem)
-    simulated = args.device in SIMULATED_DEVICES
-    results_lib.open_study(args.study_dir, simulated)  # refuses a study of the other kind before anything runs
-    policy, policy_path = _load_policy(args.checkpoint) if args.condition == "semi" else (None, None)
 
     frame = (1.0, 0.0, 0.0, 0.0)
     if args.calibration is not None:
