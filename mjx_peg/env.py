@@ -208,6 +208,13 @@ class PegTransferEnv:
             jnp.asarray(self._side_normals),
         )
 
+    def ring_pose(self, data) -> tuple[jax.Array, jax.Array]:
+        """The ring's centre (x, y) in metres and its yaw in radians, of an mjx.Data or MjData
+        (leading batch axes kept)."""
+        xpos = jnp.asarray(data.xpos)[..., self._ring_body, :]
+        xmat = jnp.asarray(data.xmat).reshape(*jnp.shape(data.xpos)[:-2], -1, 3, 3)[..., self._ring_body, :, :]
+        return xpos[..., :2], jnp.arctan2(xmat[..., 1, 0], xmat[..., 0, 0])
+
     def render(self, data) -> jax.Array:
         """The observation frame of a state of this env (mjx.Data or MjData), (size, size) uint8.
 

@@ -159,8 +159,10 @@ def test_trainer_loss_with_a_rigged_network():
         terminated=jnp.array([False, True, False, False]),
         next_obs=_frames([4, 5, 6, 7]),
         valid=jnp.array([True, True, False, True]),
+        discount=jnp.array([0.9, 0.0, 0.9, 0.9]),  # gamma (1 - terminated): one-step samples
     )
-    loss, q_mean = Trainer._loss(rigged, {"q": online}, {"q": target}, batch)
+    key = jax.random.PRNGKey(0)  # the tiny preset augments nothing: the key changes nothing
+    loss, q_mean = Trainer._loss(rigged, {"q": online}, {"q": target}, batch, key)
     td = np.array(
         [
             1.0 + 0.9 * 1.5 - 2.0,  # the target's value of the online argmax 1
@@ -173,7 +175,9 @@ def test_trainer_loss_with_a_rigged_network():
 
     # The gradient reaches only Q(s, a) of unmasked transitions: the online net's values at s'
     # choose the action but are not trained, and the target net gets no gradient at all.
-    grads = jax.grad(lambda p, t: Trainer._loss(rigged, p, t, batch)[0], argnums=(0, 1))({"q": online}, {"q": target})
+    grads = jax.grad(lambda p, t: Trainer._loss(rigged, p, t, batch, key)[0], argnums=(0, 1))(
+        {"q": online}, {"q": target}
+    )
     expected = np.zeros((8, 3))
     for row, action, error in ((0, 2, td[0]), (1, 1, td[1]), (3, 2, td[2])):
         expected[row, action] = -error / 3  # d huber / d q = -td where |td| < delta; 3 unmasked

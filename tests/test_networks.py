@@ -26,11 +26,12 @@ def _frames(shape, seed=0):
         (ODD, (67, 61, 4)),  # no batch axis
     ],
 )
-def test_space_to_depth_is_the_direct_convolution(config, shape):
+@pytest.mark.parametrize("conv_impl", ["space_to_depth", "im2col"])
+def test_other_convolutions_are_the_direct_convolution(config, shape, conv_impl):
     frames = _frames(shape)
     direct = QNetwork(config, 27)
     params = direct.init(jax.random.PRNGKey(1), frames)
-    blocked = QNetwork(dataclasses.replace(config, conv_impl="space_to_depth"), 27)
+    blocked = QNetwork(dataclasses.replace(config, conv_impl=conv_impl), 27)
     # Same parameter tree and the same initial values: checkpoints serve either implementation.
     assert jax.tree.structure(blocked.init(jax.random.PRNGKey(1), frames)) == jax.tree.structure(params)
     for a, b in zip(jax.tree.leaves(blocked.init(jax.random.PRNGKey(1), frames)), jax.tree.leaves(params), strict=True):
@@ -40,9 +41,10 @@ def test_space_to_depth_is_the_direct_convolution(config, shape):
     np.testing.assert_allclose(blocked.apply(params, frames), expected, rtol=1e-5, atol=1e-6)
 
 
-def test_space_to_depth_gradients_match():
+@pytest.mark.parametrize("conv_impl", ["space_to_depth", "im2col"])
+def test_other_convolutions_gradients_match(conv_impl):
     frames = _frames((4, 64, 64, 4))
-    direct, blocked = QNetwork(NetworkConfig(), 27), QNetwork(NetworkConfig(conv_impl="space_to_depth"), 27)
+    direct, blocked = QNetwork(NetworkConfig(), 27), QNetwork(NetworkConfig(conv_impl=conv_impl), 27)
     params = direct.init(jax.random.PRNGKey(2), frames)
 
     def grads(network):
@@ -52,7 +54,7 @@ def test_space_to_depth_gradients_match():
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
 
 
-@pytest.mark.parametrize("conv_impl", ["direct", "space_to_depth"])
+@pytest.mark.parametrize("conv_impl", ["direct", "space_to_depth", "im2col"])
 def test_bfloat16_computes_close_to_float32_with_float32_parameters(conv_impl):
     frames = _frames((16, 64, 64, 4))
     reference = QNetwork(NetworkConfig(), 27)
@@ -64,6 +66,35 @@ def test_bfloat16_computes_close_to_float32_with_float32_parameters(conv_impl):
     # bfloat16 keeps 8 bits of mantissa: about 0.4% per rounding, a few roundings deep.
     scale = float(jnp.max(jnp.abs(expected)))
     assert 0 < float(jnp.max(jnp.abs(q - expected))) < 0.02 * scale
+
+
+def test_dueling_head_splits_value_and_advantage():
+    frames = _frames((5, 32, 32, 4))
+    config = NetworkConfig(conv_features=(8, 8), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=16, dueling=True)
+    network = QNetwork(config, 27)
+    params = network.init(jax.random.PRNGKey(4), frames)
+    q = network.apply(params, frames)
+    assert q.shape == (5, 27) and {"Value", "Advantage"} <= set(params["params"])
+    # The mean over actions is the value head: Q - mean(Q) is the centred advantage.
+    hidden = network.apply(params, frames, capture_intermediates=True, mutable=["intermediates"])[1]
+    dense = hidden["intermediates"]["Dense_0"]["__call__"][0]
+    value = jax.nn.relu(dense) @ params["params"]["Value"]["kernel"] + params["params"]["Value"]["bias"]
+    np.testing.assert_allclose(q.mean(axis=-1), value[:, 0], rtol=1e-5, atol=1e-5)
+
+
+def test_layer_norm_makes_the_initial_network_blind_to_brightness():
+    # At initialisation the biases are zero, so with LayerNorm after each layer halving every
+    # pixel changes nothing; without it the values halve too.
+    frames = (_frames((3, 32, 32, 4)) // 2) * 2
+    config = NetworkConfig(conv_features=(8, 8), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=16)
+    for layer_norm in (True, False):
+        network = QNetwork(dataclasses.replace(config, layer_norm=layer_norm), 27)
+        params = network.init(jax.random.PRNGKey(5), frames)
+        full, half = network.apply(params, frames), network.apply(params, frames // 2)
+        if layer_norm:
+            np.testing.assert_allclose(half, full, rtol=1e-3, atol=1e-4)
+        else:
+            np.testing.assert_allclose(half, 0.5 * full, rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("config", [NetworkConfig(), PRESETS["tiny"].network, PRESETS["cpu"].network])

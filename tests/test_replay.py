@@ -87,6 +87,10 @@ def test_bytes_per_transition_is_what_the_buffer_stores():
     assert replay.bytes_per_transition() == stored // replay.capacity
     # frame, then step_count, action, reward (4 B each) and terminated, is_reset (1 B each)
     assert replay.bytes_per_transition() == 64 * 64 + 3 * 4 + 2 * 1
+    with_aux = FrameReplay(capacity=256, num_envs=4, frame_shape=(64, 64), frame_stack=4, aux_size=8)
+    assert with_aux.bytes_per_transition() == 64 * 64 + 3 * 4 + 2 * 1 + 8 * 4
+    stored = sum(leaf.nbytes for leaf in jax.tree.leaves(with_aux.init().items))
+    assert with_aux.bytes_per_transition() == stored // with_aux.capacity
     assert items.frame.dtype == jnp.uint8
 
 
@@ -108,6 +112,10 @@ def _drive(replay, jitted, num_steps, seed):
             reward=jnp.asarray(reward),
             terminated=jnp.asarray(terminated),
             is_reset=jnp.asarray(done),
+            # auxiliary targets, when the replay keeps them: (time, env) of s
+            aux=jnp.asarray(
+                np.tile([[envs.t - 1.0, 0.0]], (NUM_ENVS, 1)) + np.eye(2)[1] * np.arange(NUM_ENVS)[:, None]
+            )[:, : replay.aux_size],
         )
         state = add(state, item)
         history.append(dict(obs=obs, done=done, action=actions, reward=reward, terminated=terminated, item=item))
@@ -178,3 +186,70 @@ def test_first_window_is_invalid_until_stored(replay, jitted):
         state, _ = _drive(replay, jitted, num_steps, seed=100 + num_steps)
         assert int(replay.num_transitions(state)) == 0
         assert not sample(state, jax.random.PRNGKey(0), 32).valid.any()
+
+
+def reference_n_step(history, t, e, n, gamma):
+    """The n-step target of transition (t, e), by a plain loop over the stand-in's history:
+    (reward sum, steps, terminated, next observation)."""
+    total = 0.0
+    for k in range(n):
+        step = history[t + k]
+        total += gamma**k * float(step["reward"][e])
+        if step["terminated"][e]:
+            return total, k + 1, True, history[t + k + 1]["obs"][e]
+        if history[t + k + 1]["done"][e]:  # truncated: bootstrap from the episode's last state
+            return total, k + 1, False, history[t + k + 1]["obs"][e]
+    return total, n, False, history[t + n]["obs"][e]
+
+
+@pytest.mark.parametrize("n_step", [2, 3, 5])
+def test_n_step_targets_stop_at_terminations_and_bootstrap_through_truncations(n_step):
+    gamma = 0.9
+    replay = FrameReplay(
+        capacity=NUM_ENVS * STEPS_PER_ENV,
+        num_envs=NUM_ENVS,
+        frame_shape=FRAME_SHAPE,
+        frame_stack=STACK,
+        n_step=n_step,
+        gamma=gamma,
+    )
+    num_steps = 4 * STEPS_PER_ENV + 7
+    state, history = _drive(replay, (jax.jit(replay.add), None), num_steps, seed=7 + n_step)
+    batch = jax.device_get(jax.jit(replay.sample, static_argnums=2)(state, jax.random.PRNGKey(n_step), 800))
+    oldest = num_steps - STEPS_PER_ENV
+    allowed = {(t, e) for t in range(oldest + STACK - 1, num_steps - n_step) for e in range(NUM_ENVS)}
+    assert int(replay.num_transitions(state)) == len(allowed)
+    seen, cut_short, terminations = set(), 0, 0
+    for i in np.flatnonzero(batch.valid):
+        t, e = decode(batch.obs[i, ..., -1])
+        assert (t, e) in allowed
+        seen.add((t, e))
+        total, steps, terminated, next_obs = reference_n_step(history, t, e, n_step, gamma)
+        np.testing.assert_allclose(batch.reward[i], total, rtol=1e-6)
+        assert bool(batch.terminated[i]) == terminated
+        np.testing.assert_allclose(batch.discount[i], 0.0 if terminated else gamma**steps, rtol=1e-6)
+        np.testing.assert_array_equal(batch.next_obs[i], next_obs)
+        np.testing.assert_array_equal(batch.obs[i], history[t]["obs"][e])
+        cut_short += steps < n_step
+        terminations += terminated
+    assert seen == {(t, e) for (t, e) in allowed if not history[t]["done"][e]}
+    assert cut_short > 0 and terminations > 0  # the history exercises both ends
+
+
+def test_one_step_samples_carry_the_one_step_discount(replay, jitted):
+    _, sample = jitted
+    state, _ = _drive(replay, jitted, 3 * STEPS_PER_ENV, seed=11)
+    batch = jax.device_get(sample(state, jax.random.PRNGKey(1), 200))
+    expected = np.where(batch.terminated, 0.0, replay.gamma)
+    np.testing.assert_allclose(batch.discount, expected, rtol=1e-6)
+
+
+def test_auxiliary_targets_are_those_of_the_sampled_observation():
+    replay = FrameReplay(
+        capacity=NUM_ENVS * STEPS_PER_ENV, num_envs=NUM_ENVS, frame_shape=FRAME_SHAPE, frame_stack=STACK, aux_size=2
+    )
+    state, _ = _drive(replay, (jax.jit(replay.add), None), 3 * STEPS_PER_ENV, seed=3)
+    batch = jax.device_get(jax.jit(replay.sample, static_argnums=2)(state, jax.random.PRNGKey(2), 200))
+    assert batch.aux.shape == (200, 2) and batch.aux.dtype == np.float32
+    for i in range(200):
+        assert tuple(batch.aux[i]) == decode(batch.obs[i, ..., -1])  # (time, env) of s

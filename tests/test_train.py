@@ -175,6 +175,22 @@ def test_evaluation_returns_one_result_per_episode(tiny_config, tiny_trainer, ti
     assert tree_equal(again, result)
 
 
+def test_a_policy_stuck_on_one_action_fails_in_loops(tiny_config, tiny_trainer, tiny_history):
+    from train.logs import eval_summary
+
+    # All-zero parameters give equal values, so the greedy action is always 0 (-x, -y, -roll):
+    # the setpoint runs into the workspace's corner and stays there, a loop of one setpoint.
+    stuck = jax.tree.map(jnp.zeros_like, tiny_history["states"][0].params)
+    result = jax.device_get(tiny_trainer.evaluate(stuck, seed=5))
+    assert not result.looped[result.success].any()  # a success is no loop
+    np.testing.assert_array_equal(result.looped, ~result.success)
+    summary = eval_summary(result, tiny_config.env.start_positions)
+    assert summary["failures_looping"] == (1.0 if (~result.success).any() else 0.0)
+    # Random actions wander: some failures revisit a setpoint within the window, not all.
+    wandering = jax.device_get(tiny_trainer.evaluate(stuck, seed=5, epsilon=1.0))
+    assert not wandering.looped[wandering.success].any()
+
+
 def test_random_policy_success_is_a_rate(tiny_config, tiny_trainer):
     rate = random_policy_success(tiny_trainer, seed=3, num_episodes=tiny_config.eval_envs)
     assert 0.0 <= rate <= 1.0

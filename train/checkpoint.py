@@ -29,7 +29,7 @@ import orbax.checkpoint as ocp
 from mjx_peg.config import EnvConfig, RenderConfig
 from mjx_peg.task import NUM_ACTIONS, action_table
 from train.config import NetworkConfig, TrainConfig
-from train.networks import QNetwork
+from train.networks import QNetwork, without_aux_head
 
 POLICY_FORMAT = 1
 POLICY_FILE = "policy.json"
@@ -227,7 +227,7 @@ def export_policy(path: pathlib.Path, params, config: TrainConfig, metadata: dic
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     checkpointer = ocp.StandardCheckpointer()
-    checkpointer.save(tmp / "params", jax.device_get(params))
+    checkpointer.save(tmp / "params", jax.device_get(without_aux_head(params)))  # acting needs no aux head
     checkpointer.wait_until_finished()
     sidecar = {
         "format": POLICY_FORMAT,

@@ -13,7 +13,7 @@ def _require(condition: bool, field: str, message: str) -> None:
 
 
 NETWORK_DTYPES = ("float32", "bfloat16")
-CONV_IMPLS = ("direct", "space_to_depth")
+CONV_IMPLS = ("direct", "space_to_depth", "im2col")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,9 +32,16 @@ class NetworkConfig:
     """Compute dtype of the layers: "float32" or "bfloat16" (mixed precision). Parameters,
     gradients and the returned action values stay float32."""
     conv_impl: str = "direct"
-    """How a strided convolution is computed: "direct", or "space_to_depth" (the input's
-    stride x stride blocks become channels and the convolution runs at stride 1). The same
-    function and parameters; where the stride does not divide the kernel, "direct" is used."""
+    """How a convolution is computed: "direct"; "space_to_depth" (the input's stride x stride
+    blocks become channels and the convolution runs at stride 1; where the stride does not
+    divide the kernel, "direct" is used); or "im2col" (the kernel's k x k strided slices of the
+    input side by side, then one matrix product: 10 to 20 times faster than "direct" for a
+    gradient step on XLA's CPU backend). The same function and parameters in all three."""
+    layer_norm: bool = False
+    """LayerNorm after each convolution (over its whole feature map) and after the dense layer,
+    before their ReLUs (as PQN's Q-networks)."""
+    dueling: bool = False
+    """A dueling head: Q = V + A - mean(A), from two linear heads on the dense layer."""
 
     def __post_init__(self):
         n = len(self.conv_features)
@@ -79,6 +86,15 @@ class TrainConfig:
     """Gradients are clipped to this global norm."""
     gamma: float = 0.95
     """Discount factor (the paper's 0.95)."""
+    n_step: int = 1
+    """Rewards summed before the target bootstraps (n-step returns, as in Rainbow); cut at an
+    episode's end, bootstrapping through truncations."""
+    augment_pad: int = 0
+    """DrQ's random shift: each sampled observation moved by up to this many pixels (0: off)."""
+    aux_weight: float = 0.0
+    """Weight of the auxiliary loss (`train.auxiliary`): a head on the Q-network's hidden layer
+    learns to read the tool's and the ring's poses, d and the angle error from the frames, which
+    shapes the torso faster than the TD error alone. The policy still acts on pixels (0: off)."""
     reward_transform: str = "progress"
     """How the learner's reward comes from the env's step (`train.losses.learning_rewards`):
     "progress": -(d + angle_weight * dtheta) as a potential, plus success_bonus at the goal;
@@ -135,6 +151,9 @@ class TrainConfig:
         _require(self.learning_rate > 0, "learning_rate", "must be positive")
         _require(self.max_grad_norm > 0, "max_grad_norm", "must be positive")
         _require(0.0 <= self.gamma < 1.0, "gamma", "must be in [0, 1)")
+        _require(self.n_step >= 1, "n_step", "must be at least 1")
+        _require(self.augment_pad >= 0, "augment_pad", "must be non-negative")
+        _require(self.aux_weight >= 0, "aux_weight", "must be non-negative")
         _require(self.reward_scale > 0, "reward_scale", "must be positive")
         _require(self.reward_clip is None or self.reward_clip > 0, "reward_clip", "must be positive or None")
         _require(
@@ -148,7 +167,7 @@ class TrainConfig:
         _require(0.0 < self.polyak_tau <= 1.0, "polyak_tau", "must be in (0, 1]")
         _require(self.huber_delta > 0, "huber_delta", "must be positive")
         _require(0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0, "epsilon_start", "need 0 <= end <= start <= 1")
-        window = self.env.render.frame_stack + 1
+        window = self.env.render.frame_stack + self.n_step
         _require(
             self.buffer_size // self.num_envs >= window + 1,
             "buffer_size",
@@ -173,22 +192,27 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command, sized for a 2-core CPU (15 minutes): 32x32 frames, one ray per
-    # pixel, a small network. On XLA's CPU backend a gradient step costs far more than an env step.
+    # The README's main command, sized for a 2-core CPU (about 10 minutes): 64x64 frames, a
+    # network whose convolutions run as matrix products ("im2col": a gradient step of 64 takes
+    # 23 ms on two cores, 166 ms as XLA's convolutions), 3-step returns and the auxiliary loss.
     "cpu": TrainConfig(
-        env=EnvConfig(render=RenderConfig(image_size=32, supersample=1)),
-        network=NetworkConfig(conv_features=(16, 32), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=128),
-        num_envs=16,
-        rollout_steps=16,
+        env=EnvConfig(render=RenderConfig(image_size=64, supersample=2)),
+        network=NetworkConfig(
+            conv_features=(16, 32), conv_kernels=(8, 4), conv_strides=(4, 2), hidden=256, conv_impl="im2col"
+        ),
+        num_envs=32,
+        rollout_steps=8,
         total_env_steps=64_000,
-        replay_ratio=1 / 8,
+        replay_ratio=1 / 4,
         buffer_size=50_000,
-        learning_starts=2_000,
+        learning_starts=2_048,
         batch_size=64,
         target_period=250,
+        n_step=3,
+        aux_weight=1.0,
         epsilon_decay_steps=30_000,
         eval_every=50,
-        eval_envs=48,
+        eval_envs=256,
         checkpoint_every=50,
     ),
     # One GPU at scale (docs/benchmarks.md, runs BT2 and BT3: 95% greedy success at 2.6M to

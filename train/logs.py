@@ -98,6 +98,9 @@ def eval_summary(result, positions=(1, 2, 3)) -> dict:
 
     summary = stats(np.ones_like(success))
     summary["per_position"] = {str(p): stats(position == p) for p in positions}
+    failed = ~success
+    looped = np.asarray(result.looped, bool) & failed
+    summary["failures_looping"] = float(looped.sum() / failed.sum()) if failed.any() else 0.0
     return summary
 
 
@@ -113,4 +116,6 @@ def format_eval_table(summary: dict) -> str:
             f"{name:>8} {s['episodes']:>8} {s['success_rate']:>8.1%} {s['mean_length']:>7.1f} "
             f"{s['mean_return']:>8.1f} {s['final_distance_mm']:>7.1f} {s['final_angle_deg']:>6.1f}"
         )
+    if "failures_looping" in summary and summary["success_rate"] < 1.0:
+        lines.append(f"failed episodes that end in a loop: {summary['failures_looping']:.0%}")
     return "\n".join(lines)

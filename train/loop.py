@@ -27,6 +27,8 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_peg import make_env
 from mjx_peg.env import State
+from train.augment import random_shift
+from train.auxiliary import AUX_SIZE, auxiliary_targets
 from train.config import TrainConfig
 from train.losses import ddqn_loss, learning_rewards
 from train.networks import QNetwork
@@ -72,6 +74,7 @@ class EvalResult:
     final_distance_mm: jax.Array
     final_angle_deg: jax.Array
     position: jax.Array
+    looped: jax.Array  # the episode's last setpoint repeats one of the LOOP_WINDOW before it
 
 
 class Trainer:
@@ -80,7 +83,8 @@ class Trainer:
     def __init__(self, config: TrainConfig, devices=None):
         self.config = config
         self.env = make_env(config.env)
-        self.network = QNetwork(config.network, self.env.num_actions)
+        self.aux_size = AUX_SIZE if config.aux_weight > 0 else 0
+        self.network = QNetwork(config.network, self.env.num_actions, aux_outputs=self.aux_size)
         devices = list(devices if devices is not None else jax.devices())
         if config.num_envs % len(devices):
             raise ValueError(f"num_envs: {config.num_envs} is not divisible by the {len(devices)} devices")
@@ -93,6 +97,9 @@ class Trainer:
             num_envs=config.num_envs,
             frame_shape=(render.image_size, render.image_size),
             frame_stack=render.frame_stack,
+            n_step=config.n_step,
+            gamma=config.gamma,
+            aux_size=self.aux_size,
         )
         self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate))
         self.epsilon = optax.linear_schedule(config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps)
@@ -149,7 +156,7 @@ class Trainer:
         cfg = self.config
         rng, k_net, k_env = jax.random.split(rng, 3)
         env_state = self.env.batch_reset(k_env, cfg.num_envs)
-        params = self.network.init(k_net, env_state.obs[:1])
+        params = self.network.init(k_net, env_state.obs[:1], with_aux=self.aux_size > 0)
         return TrainState(
             params=params,
             target_params=params,
@@ -257,6 +264,7 @@ class Trainer:
             reward=reward,
             terminated=next_state.terminated,
             is_reset=state.done,
+            aux=auxiliary_targets(self.env, state) if self.aux_size else jnp.zeros((num_envs, 0), jnp.float32),
         )
         replay = self.replay.add(replay, item)
         episode_return = jnp.where(state.done, 0.0, episode_return) + next_state.reward
@@ -270,31 +278,40 @@ class Trainer:
         carry = (next_state, replay, episode_return, rng, env_steps + num_envs, params)
         return carry, log
 
-    def _loss(self, params, target_params, batch):
+    def _loss(self, params, target_params, batch, rng):
         cfg = self.config
-        q = self.network.apply(params, batch.obs)
-        q_next_online = jax.lax.stop_gradient(self.network.apply(params, batch.next_obs))
-        q_next_target = self.network.apply(target_params, batch.next_obs)
-        discount = cfg.gamma * (1.0 - batch.terminated.astype(jnp.float32))
+        k_obs, k_next = jax.random.split(rng)
+        obs = random_shift(k_obs, batch.obs, cfg.augment_pad)
+        next_obs = random_shift(k_next, batch.next_obs, cfg.augment_pad)
+        if self.aux_size:
+            q, aux = self.network.apply(params, obs, with_aux=True)
+        else:
+            q, aux = self.network.apply(params, obs), None
+        q_next_online = jax.lax.stop_gradient(self.network.apply(params, next_obs))
+        q_next_target = self.network.apply(target_params, next_obs)
         loss, _ = ddqn_loss(
             q,
             batch.action,
             batch.reward,
-            discount,
+            batch.discount,  # gamma ** steps (1 - terminated): the n-step bootstrap's weight
             q_next_online,
             q_next_target,
             batch.valid.astype(jnp.float32),
             cfg.huber_delta,
         )
+        if aux is not None:  # the auxiliary regression, over the same (valid) transitions
+            weights = batch.valid.astype(jnp.float32)
+            squared = jnp.mean(jnp.square(aux - batch.aux), axis=-1)
+            loss = loss + cfg.aux_weight * jnp.sum(squared * weights) / jnp.maximum(jnp.sum(weights), 1.0)
         return loss, jnp.mean(q)
 
     def _update(self, carry, _):
         cfg = self.config
         params, target_params, opt_state, rng, grad_steps, replay = carry
-        rng, k_sample = jax.random.split(rng)
+        rng, k_sample, k_augment = jax.random.split(rng, 3)
         batch = self.replay.sample(replay, k_sample, cfg.batch_size)
         batch = jax.lax.with_sharding_constraint(batch, jax.tree.map(lambda _: self._sharding(0), batch))
-        (loss, q_mean), grads = jax.value_and_grad(self._loss, has_aux=True)(params, target_params, batch)
+        (loss, q_mean), grads = jax.value_and_grad(self._loss, has_aux=True)(params, target_params, batch, k_augment)
         updates, opt_state = self.optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
         grad_steps = grad_steps + 1
@@ -377,11 +394,14 @@ class Trainer:
             states = jax.lax.with_sharding_constraint(states, jax.tree.map(lambda _: self._sharding(0), states))
         start_position = states.position
         zeros = jnp.zeros(num_episodes)
-        result = (jnp.zeros(num_episodes, bool), zeros, zeros, zeros, zeros)
+        result = (jnp.zeros(num_episodes, bool), zeros, zeros, zeros, zeros, jnp.zeros(num_episodes, bool))
         action_keys = jax.random.split(jax.random.fold_in(rng, 1), self.config.env.max_steps)
+        # The last LOOP_WINDOW setpoints of each episode: a greedy policy that comes back to a
+        # setpoint it held a few steps before is going round in a loop.
+        recent = jnp.repeat(states.setpoint[:, None, :], LOOP_WINDOW, axis=1)
 
         def body(carry, key):
-            states, finished, episode_return, result = carry
+            states, finished, episode_return, result, recent = carry
             k_random, k_explore = jax.random.split(key)
             greedy = jnp.argmax(self.network.apply(params, states.obs), axis=-1)
             random_actions = jax.random.randint(k_random, (num_episodes,), 0, env.num_actions)
@@ -390,20 +410,24 @@ class Trainer:
             nxt = jax.vmap(env._step)(states, actions)
             episode_return = episode_return + jnp.where(finished, 0.0, nxt.reward)
             newly = nxt.done & ~finished
+            revisit = jnp.any(jnp.all(jnp.abs(recent - nxt.setpoint[:, None, :]) < 1e-5, axis=-1), axis=-1)
             outcome = (
                 nxt.terminated,
                 nxt.step_count.astype(jnp.float32),
                 episode_return,
                 nxt.distance_mm,
                 nxt.angle_error_deg,
+                ~nxt.terminated & revisit,
             )
             result = tuple(jnp.where(newly, new, old) for new, old in zip(outcome, result, strict=True))
-            return (nxt, finished | nxt.done, episode_return, result), None
+            shifted = jnp.concatenate([recent[:, 1:], nxt.setpoint[:, None, :]], axis=1)
+            recent = jnp.where((finished | nxt.done)[:, None, None], recent, shifted)
+            return (nxt, finished | nxt.done, episode_return, result, recent), None
 
-        carry = (states, jnp.zeros(num_episodes, bool), zeros, result)
-        (_, _, _, result), _ = jax.lax.scan(body, carry, action_keys)
-        success, length, episode_return, distance, angle = result
-        return EvalResult(success, length, episode_return, distance, angle, start_position)
+        carry = (states, jnp.zeros(num_episodes, bool), zeros, result, recent)
+        (_, _, _, result, _), _ = jax.lax.scan(body, carry, action_keys)
+        success, length, episode_return, distance, angle, looped = result
+        return EvalResult(success, length, episode_return, distance, angle, start_position, looped)
 
     def evaluation_compiling(self, num_episodes: int | None = None) -> bool:
         """`compile` left the evaluation of `num_episodes` compiling in the background, and it is
@@ -427,6 +451,9 @@ class Trainer:
             self._evaluate[num_episodes] = _ready_everywhere(evaluate, f"evaluate-{num_episodes}", params, rng, epsilon)
         return self._evaluate[num_episodes](params, rng, epsilon)
 
+
+LOOP_WINDOW = 8
+"""Setpoints an evaluation remembers per episode to tell a failure that loops (`EvalResult.looped`)."""
 
 _BARRIER_TIMEOUT_MS = 30 * 60 * 1000
 

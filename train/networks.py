@@ -50,33 +50,98 @@ class SpaceToDepthConv(nn.Module):
         return y.reshape((*batch_shape, out_h, out_w, self.features))
 
 
+class Im2colConv(nn.Module):
+    """A VALID convolution as one matrix product: the same function and parameters as `nn.Conv`.
+
+    The k x k strided slices of the input (one per kernel offset) are laid side by side, so each
+    output pixel's receptive field becomes a row of k*k*channels values, multiplied by the
+    kernel reshaped to (k*k*channels, features). XLA's CPU backend runs the product (and its
+    gradient: slices and their transposes) far faster than its convolutions.
+    """
+
+    features: int
+    kernel: int
+    stride: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x):
+        k, s = self.kernel, self.stride
+        channels = x.shape[-1]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, channels, self.features), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        height, width = x.shape[-3:-1]
+        out_h, out_w = (height - k) // s + 1, (width - k) // s + 1
+        x = x.astype(self.dtype)
+        columns = [
+            x[..., i : i + s * (out_h - 1) + 1 : s, j : j + s * (out_w - 1) + 1 : s, :]
+            for i in range(k)
+            for j in range(k)
+        ]
+        patches = jnp.concatenate(columns, axis=-1)  # (..., out_h, out_w, k*k*channels), (i, j, c) order
+        y = patches @ kernel.reshape(k * k * channels, self.features).astype(self.dtype)
+        return y + bias.astype(self.dtype)
+
+
+def _conv(cfg: NetworkConfig, features: int, kernel: int, stride: int, dtype, name: str) -> nn.Module:
+    """One convolution of the torso, in the configured implementation (one parameter tree for all)."""
+    if cfg.conv_impl == "im2col":
+        return Im2colConv(features, kernel, stride, dtype=dtype, name=name)
+    if cfg.conv_impl == "space_to_depth" and stride > 1 and kernel % stride == 0:
+        return SpaceToDepthConv(features, kernel, stride, dtype=dtype, name=name)
+    return nn.Conv(features, (kernel, kernel), (stride, stride), padding="VALID", dtype=dtype, name=name)
+
+
 class QNetwork(nn.Module):
     """A Nature-DQN-like Q-network on stacked grayscale frames.
 
     Input: (..., height, width, frame_stack) uint8; scaled to [0, 1] inside.
     Output: (..., num_actions) float32 action values. The layers compute in `config.dtype`;
-    the parameters are float32 whatever it is, so one set of parameters serves both.
+    the parameters are float32 whatever it is, so one set of parameters serves both. With
+    `layer_norm`, each layer is normalised before its ReLU; with `dueling`, Q = V + A - mean(A).
     """
 
     config: NetworkConfig
     num_actions: int
+    aux_outputs: int = 0
+    """Outputs of an auxiliary linear head on the dense layer (0: none; see `train.auxiliary`)."""
 
     @nn.compact
-    def __call__(self, frames):
+    def __call__(self, frames, with_aux: bool = False):
+        """Action values, or (action values, auxiliary outputs) with `with_aux`."""
         cfg = self.config
         dtype = jnp.dtype(cfg.dtype)
         x = frames.astype(dtype) / 255.0
         layers = zip(cfg.conv_features, cfg.conv_kernels, cfg.conv_strides, strict=True)
         for index, (features, kernel, stride) in enumerate(layers):
-            name = f"Conv_{index}"  # one parameter tree for both implementations
-            if cfg.conv_impl == "space_to_depth" and stride > 1 and kernel % stride == 0:
-                conv = SpaceToDepthConv(features, kernel, stride, dtype=dtype, name=name)
-            else:
-                conv = nn.Conv(features, (kernel, kernel), (stride, stride), padding="VALID", dtype=dtype, name=name)
-            x = nn.relu(conv(x))
+            x = _conv(cfg, features, kernel, stride, dtype, name=f"Conv_{index}")(x)
+            if cfg.layer_norm:  # over the whole feature map: per pixel it would erase the contrast
+                x = nn.LayerNorm(reduction_axes=(-3, -2, -1), feature_axes=-1, dtype=dtype, name=f"ConvNorm_{index}")(x)
+            x = nn.relu(x)
         x = x.reshape((*x.shape[:-3], -1))
-        x = nn.relu(nn.Dense(cfg.hidden, dtype=dtype)(x))
-        return nn.Dense(self.num_actions, dtype=dtype)(x).astype(jnp.float32)
+        x = nn.Dense(cfg.hidden, dtype=dtype)(x)
+        if cfg.layer_norm:
+            x = nn.LayerNorm(dtype=dtype, name="DenseNorm")(x)
+        x = nn.relu(x)
+        if not cfg.dueling:
+            q = nn.Dense(self.num_actions, dtype=dtype)(x).astype(jnp.float32)
+        else:
+            value = nn.Dense(1, dtype=dtype, name="Value")(x)
+            advantage = nn.Dense(self.num_actions, dtype=dtype, name="Advantage")(x)
+            q = (value + advantage - jnp.mean(advantage, axis=-1, keepdims=True)).astype(jnp.float32)
+        if not with_aux:
+            return q
+        return q, nn.Dense(self.aux_outputs, dtype=dtype, name=AUX_HEAD)(x).astype(jnp.float32)
+
+
+AUX_HEAD = "Aux"
+"""Name of the auxiliary head's parameters (dropped from exported policies)."""
+
+
+def without_aux_head(params):
+    """`params` without the auxiliary head: what a policy needs to act."""
+    inner = {k: v for k, v in params["params"].items() if k != AUX_HEAD}
+    return {**params, "params": inner}
 
 
 def forward_flops(config: NetworkConfig, image_size: int, frame_stack: int, num_actions: int) -> int:

@@ -1,0 +1,59 @@
+"""The auxiliary targets (what the frames show, as numbers) and the network's auxiliary head."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from train.auxiliary import AUX_SIZE, auxiliary_targets
+from train.config import NetworkConfig
+from train.networks import AUX_HEAD, QNetwork, without_aux_head
+
+
+def test_targets_by_hand_for_batched_and_single_states(env, jit_batch_reset_step):
+    states, _ = jit_batch_reset_step(jax.random.PRNGKey(3), jnp.zeros(5, jnp.int32))
+    targets = np.asarray(jax.jit(lambda s: auxiliary_targets(env, s))(states))
+    assert targets.shape == (5, AUX_SIZE) and targets.dtype == np.float32
+    ring = env._ring_qpos
+    for k in range(5):
+        qpos = np.asarray(states.data.qpos[k])
+        w, z = qpos[ring + 3], qpos[ring + 6]
+        yaw = 2 * math.atan2(z, w)
+        x, y, roll = np.asarray(states.setpoint[k])
+        expected = [
+            (x - qpos[ring]) / 0.03,
+            (y - qpos[ring + 1]) / 0.03,
+            math.cos(2 * roll),
+            math.sin(2 * roll),
+            math.cos(3 * yaw),
+            math.sin(3 * yaw),
+            float(states.distance_mm[k]) / 30.0,
+            float(states.angle_error_deg[k]) / 90.0,
+        ]
+        np.testing.assert_allclose(targets[k], expected, rtol=1e-4, atol=1e-4)
+    one = jax.tree.map(lambda x: x[2], states)
+    np.testing.assert_allclose(np.asarray(auxiliary_targets(env, one)), targets[2], rtol=1e-6, atol=1e-6)
+
+
+def test_shifting_the_whole_scene_leaves_the_offset_targets_alone(env, jit_reset, jit_forward):
+    state = jit_reset(jax.random.PRNGKey(4))
+    ring, tool = env._ring_qpos, env._tool_qpos
+    shift = jnp.array([0.004, -0.003])
+    qpos = state.data.qpos.at[ring : ring + 2].add(shift).at[tool[:2]].add(shift)
+    moved = state.replace(data=jit_forward(state.data.replace(qpos=qpos)), setpoint=state.setpoint.at[:2].add(shift))
+    np.testing.assert_allclose(auxiliary_targets(env, moved)[:6], auxiliary_targets(env, state)[:6], atol=1e-5)
+
+
+def test_the_auxiliary_head_is_dropped_for_acting():
+    config = NetworkConfig(conv_features=(8, 8), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=16)
+    frames = jnp.zeros((2, 32, 32, 4), jnp.uint8)
+    network = QNetwork(config, 27, aux_outputs=AUX_SIZE)
+    params = network.init(jax.random.PRNGKey(0), frames, with_aux=True)
+    q, aux = network.apply(params, frames, with_aux=True)
+    assert q.shape == (2, 27) and aux.shape == (2, AUX_SIZE)
+    acting = without_aux_head(params)
+    assert AUX_HEAD in params["params"] and AUX_HEAD not in acting["params"]
+    plain = QNetwork(config, 27)  # what a loaded policy builds
+    np.testing.assert_array_equal(plain.apply(acting, frames), q)
+    assert jax.tree.structure(plain.init(jax.random.PRNGKey(0), frames)) == jax.tree.structure(acting)
