@@ -486,9 +486,9 @@ def test_bench_reports_latency_and_real_time_factor(policy, autopilot):
 
 
 SHIPPED_POLICY = pathlib.Path(__file__).resolve().parents[1] / "checkpoints" / "ddqn-cpu"
-# A start from which the shipped policy reaches the coarse goal (it does from 56% of random
-# starts): the trial exercises the handover, not the policy's success rate.
-HANDOVER_TRIAL = dataclasses.replace(TRIAL, ring_yaw_deg=100.0)
+# A start from which the shipped policy reaches the coarse goal (it does from about half of
+# random starts): the trial exercises the handover, not the policy's success rate.
+HANDOVER_TRIAL = dataclasses.replace(TRIAL, ring_yaw_deg=160.0)
 
 
 def test_the_shipped_policy_hands_over_and_the_operator_finishes(model):
