@@ -100,7 +100,7 @@ def test_layer_norm_makes_the_initial_network_blind_to_brightness():
 @pytest.mark.parametrize("config", [NetworkConfig(), PRESETS["tiny"].network, PRESETS["cpu"].network])
 def test_forward_flops_against_xla_cost_analysis(config):
     size = 64 if config.conv_kernels[0] == 8 else 32
-    network = QNetwork(config, 27)
+    network = QNetwork(dataclasses.replace(config, conv_impl="direct"), 27)  # XLA counts its convolutions
     frames = jnp.zeros((8, size, size, 4), jnp.uint8)
     params = network.init(jax.random.PRNGKey(0), frames)
     analysis = jax.jit(network.apply).lower(params, frames).compile().cost_analysis()

@@ -224,7 +224,9 @@ LEARNING_CONFIG = TrainConfig(
     # The paper's scene and actions, made learnable in a few thousand CPU env steps: reaching the
     # grasp point (d <= 10 mm) is success whatever the angle, within 25 steps, from 32x32 frames.
     env=EnvConfig(render=RenderConfig(image_size=32, supersample=1), success_angle_deg=90.0, max_steps=25),
-    network=NetworkConfig(conv_features=(16, 16), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=64),
+    network=NetworkConfig(
+        conv_features=(16, 16), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=64, conv_impl="im2col"
+    ),
     num_envs=16,
     rollout_steps=16,
     total_env_steps=6144,
@@ -259,17 +261,25 @@ LEARNING_JOB = textwrap.dedent(
     }))
     """
 )
-# Started with the session (conftest.background_jobs), so it compiles beside the other tests.
+# The same budget with the cpu preset's pieces: 3-step returns and the auxiliary loss.
+PIECES_CONFIG = dataclasses.replace(LEARNING_CONFIG, n_step=3, aux_weight=1.0)
+# Started with the session (conftest.background_jobs), so they compile beside the other tests.
 BACKGROUND_JOBS = {
-    "learning": (
-        [sys.executable, "-c", LEARNING_JOB, json.dumps(config_to_dict(LEARNING_CONFIG))],
+    name: (
+        [sys.executable, "-c", LEARNING_JOB, json.dumps(config_to_dict(config))],
         {**os.environ, "JAX_PLATFORMS": "cpu"},
     )
+    for name, config in (("learning", LEARNING_CONFIG), ("pieces", PIECES_CONFIG))
 }
 
 
 @pytest.fixture(scope="module")
 def learning_job(background_jobs):
+    return background_jobs
+
+
+@pytest.fixture(scope="module")
+def pieces_job(background_jobs):
     return background_jobs
 
 
@@ -287,6 +297,24 @@ def test_learns_to_beat_the_random_policy(learning_job):
     best_success = max(success for _, success, _ in result["curve"])
     first_best = next(steps for steps, success, _ in result["curve"] if success == best_success)
     assert result["best"] == [first_best, best_success]
+
+
+def test_n_step_returns_and_the_auxiliary_loss_learn(learning_job, pieces_job):
+    plain = learning_job.result("learning", timeout=1200)
+    pieces = pieces_job.result("pieces", timeout=1200)
+
+    def area(curve):  # mean greedy success over the run's evaluations: how early it learns
+        return float(np.mean([success for _, success, _ in curve]))
+
+    # On this simplified task (reach the wall, any angle) the pieces learned slower than the
+    # plain learner in one run each (mean over evaluations 58.6% against 75.8%): the auxiliary
+    # targets include angles that do not matter here. They must still learn.
+    print(
+        f"\nlearning test with n_step 3 and the auxiliary loss: greedy success {pieces['greedy']:.1%} "
+        f"(plain {plain['greedy']:.1%}); mean over evaluations {area(pieces['curve']):.1%} "
+        f"(plain {area(plain['curve']):.1%}); curve {pieces['curve']}"
+    )
+    assert pieces["greedy"] >= pieces["random"] + 0.3, pieces
 
 
 # ------------------------------------------------------------------------------------
