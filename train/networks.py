@@ -9,7 +9,23 @@ import jax.numpy as jnp
 from train.config import NetworkConfig
 
 
-class SpaceToDepthConv(nn.Module):
+class _ValidConv(nn.Module):
+    """The fields and parameters of `nn.Conv(features, (kernel, kernel), (stride, stride),
+    padding="VALID")`, for the implementations below that compute the same function."""
+
+    features: int
+    kernel: int
+    stride: int
+    dtype: jnp.dtype = jnp.float32
+
+    def conv_params(self, channels: int) -> tuple[jax.Array, jax.Array]:
+        """The (kernel, kernel, channels, features) kernel and the bias, as `nn.Conv` names and initialises them."""
+        shape = (self.kernel, self.kernel, channels, self.features)
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), shape, jnp.float32)
+        return kernel, self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+
+
+class SpaceToDepthConv(_ValidConv):
     """A VALID convolution whose stride divides its kernel, run as a stride-1 convolution.
 
     The input's stride x stride blocks become channels, and the (kernel, kernel, in, out)
@@ -19,17 +35,11 @@ class SpaceToDepthConv(nn.Module):
     few input channels (4 frames) then feeds the matrix units with stride^2 times as many.
     """
 
-    features: int
-    kernel: int
-    stride: int
-    dtype: jnp.dtype = jnp.float32
-
     @nn.compact
     def __call__(self, x):
         k, s = self.kernel, self.stride
         channels = x.shape[-1]
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, channels, self.features), jnp.float32)
-        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        kernel, bias = self.conv_params(channels)
         batch_shape, (height, width) = x.shape[:-3], x.shape[-3:-1]
         out_h, out_w = (height - k) // s + 1, (width - k) // s + 1
         # Output row i reads input rows s*i .. s*i + k - 1, that is blocks i .. i + k/s - 1.
@@ -50,7 +60,7 @@ class SpaceToDepthConv(nn.Module):
         return y.reshape((*batch_shape, out_h, out_w, self.features))
 
 
-class Im2colConv(nn.Module):
+class Im2colConv(_ValidConv):
     """A VALID convolution as one matrix product: the same function and parameters as `nn.Conv`.
 
     The k x k strided slices of the input (one per kernel offset) are laid side by side, so each
@@ -59,17 +69,11 @@ class Im2colConv(nn.Module):
     gradient: slices and their transposes) far faster than its convolutions.
     """
 
-    features: int
-    kernel: int
-    stride: int
-    dtype: jnp.dtype = jnp.float32
-
     @nn.compact
     def __call__(self, x):
         k, s = self.kernel, self.stride
         channels = x.shape[-1]
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, channels, self.features), jnp.float32)
-        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
+        kernel, bias = self.conv_params(channels)
         height, width = x.shape[-3:-1]
         out_h, out_w = (height - k) // s + 1, (width - k) // s + 1
         x = x.astype(self.dtype)
