@@ -12,7 +12,7 @@ from train.networks import AUX_HEAD, QNetwork, without_aux_head
 
 
 def test_targets_by_hand_for_batched_and_single_states(env, jit_batch_reset_step):
-    states, _ = jit_batch_reset_step(jax.random.PRNGKey(3), jnp.zeros(5, jnp.int32))
+    states, _ = jit_batch_reset_step(jax.random.key(3), jnp.zeros(5, jnp.int32))
     targets = np.asarray(jax.jit(lambda s: auxiliary_targets(env, s))(states))
     assert targets.shape == (5, AUX_SIZE) and targets.dtype == np.float32
     ring = env._ring_qpos
@@ -37,7 +37,7 @@ def test_targets_by_hand_for_batched_and_single_states(env, jit_batch_reset_step
 
 
 def test_shifting_the_whole_scene_leaves_the_offset_targets_alone(env, jit_reset, jit_forward):
-    state = jit_reset(jax.random.PRNGKey(4))
+    state = jit_reset(jax.random.key(4))
     ring, tool = env._ring_qpos, env._tool_qpos
     shift = jnp.array([0.004, -0.003])
     qpos = state.data.qpos.at[ring : ring + 2].add(shift).at[tool[:2]].add(shift)

@@ -138,7 +138,7 @@ def _frames(ids):
 
 def test_trainer_loss_with_a_rigged_network():
     config = dataclasses.replace(PRESETS["tiny"], gamma=0.9, huber_delta=1.0)
-    rigged = types.SimpleNamespace(config=config, network=TableNetwork())
+    rigged = types.SimpleNamespace(config=config, network=TableNetwork(), aux_size=0)
     online = jnp.array(
         [
             [0.0, 1.0, 2.0],  # s of transition 0
@@ -160,6 +160,7 @@ def test_trainer_loss_with_a_rigged_network():
         next_obs=_frames([4, 5, 6, 7]),
         valid=jnp.array([True, True, False, True]),
         discount=jnp.array([0.9, 0.0, 0.9, 0.9]),  # gamma (1 - terminated): one-step samples
+        aux=jnp.zeros((4, 0)),  # the tiny preset has no auxiliary loss
     )
     key = jax.random.PRNGKey(0)  # the tiny preset augments nothing: the key changes nothing
     loss, q_mean = Trainer._loss(rigged, {"q": online}, {"q": target}, batch, key)
