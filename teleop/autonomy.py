@@ -52,14 +52,16 @@ def sample_fault(config: AutonomyConfig, sample: ControllerSample | None, now_s:
     """Why a sample cannot drive the instrument, or None if it can.
 
     Faults: "no data" (no sample yet), "marker lost" (no position), "orientation lost" (no
-    orientation while `require_orientation`), "stale sample" (older than `stale_after_s`).
+    orientation while `require_orientation`), "stale sample" (older than `stale_after_s`). A
+    device that knows the cause says it in `sample.fault` ("camera lost: ...", an IMU's
+    error), which then names the fault instead.
     """
     if sample is None:
         return "no data"
     if sample.position_mm is None:
-        return "marker lost"
+        return sample.fault or "marker lost"
     if sample.orientation_wxyz is None and config.require_orientation:
-        return "orientation lost"
+        return sample.fault or "orientation lost"
     if now_s - sample.timestamp_s > config.stale_after_s:
         return "stale sample"
     return None

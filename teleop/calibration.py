@@ -402,6 +402,7 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--layout", default="paper", help="the scene layout whose board corners to touch")
     live.add_argument("--save-pairs", type=Path, help="also write the measured pairs (CSV)")
     live.add_argument("--samples", type=int, default=30, help="positions averaged per point")
+    live.add_argument("--controller", type=Path, help="controller file naming the marker (instead of the flags)")
     live.add_argument("--marker", choices=("color", "aruco"), default="color", help="handheld: the tip's marker")
     live.add_argument("--hsv-low", type=_triple, default=(40, 80, 60), help="handheld colour marker: h,s,v low")
     live.add_argument("--hsv-high", type=_triple, default=(85, 255, 255), help="handheld colour marker: h,s,v high")
@@ -417,23 +418,22 @@ def _parser() -> argparse.ArgumentParser:
 
 def _make_device(args) -> Device:
     from teleop.devices.handheld import HandheldController
+    from teleop.devices.marker import MarkerConfig
     from teleop.devices.webcam import WebcamController
 
-    if args.device == "handheld":
-        return HandheldController.realsense(
-            marker=args.marker,
-            hsv_low=args.hsv_low,
-            hsv_high=args.hsv_high,
-            aruco_id=args.aruco_id,
-            marker_length_mm=args.marker_length_mm,
+    if args.controller is not None:
+        marker = MarkerConfig.from_json(args.controller)
+    elif args.device == "handheld" and args.marker == "color":
+        marker = MarkerConfig(kind="color", hsv_low=args.hsv_low, hsv_high=args.hsv_high)
+    else:
+        marker = MarkerConfig(
+            marker_id=args.aruco_id, length_mm=args.marker_length_mm, tip_offset_mm=tuple(args.tip_offset_mm)
         )
+    if args.device == "handheld":
+        return HandheldController.open(marker)
     camera = int(args.camera) if args.camera.isdigit() else args.camera
     return WebcamController.open_camera(
-        camera=camera,
-        intrinsics=None if args.intrinsics is None else str(args.intrinsics),
-        marker_length_mm=args.marker_length_mm,
-        aruco_id=args.aruco_id,
-        tip_offset_mm=args.tip_offset_mm,
+        camera=camera, intrinsics=None if args.intrinsics is None else str(args.intrinsics), marker=marker
     )
 
 

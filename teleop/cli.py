@@ -5,12 +5,16 @@
                    [--source 1 --target 2 | --protocol REPEATS] [--replay-log LOG] ...
     mjx-peg teleop bench [--checkpoint PATH] [--seconds 20] [--json out.json]
     mjx-peg teleop calibrate ...      (teleop.calibration)
+    mjx-peg teleop marker --out marker.svg [--controller-out controller.json] ...
 
 Without `--checkpoint`, semi-autonomous mode uses the newest policy under `checkpoints/`.
 Without `--headless` the session runs in a window (`teleop.window`): each transfer starts when
-the person presses Enter, and a summary stays on screen until the window is closed. Bad
-arguments, a missing or corrupt checkpoint, a missing camera, serial port or log, no display:
-exit status 2 with a one-line message naming it.
+the person presses Enter, and a summary stays on screen until the window is closed. A recorded
+controller clip (`--camera clip.mp4`) plays at its own frame rate and ends the session at its
+end. Exit status: 0 when the session ended (transfers done, the window closed, the recording
+played out); 1 when a transfer ran out of time; 2 with a one-line message naming the problem
+for bad arguments, a missing or corrupt checkpoint or controller file, a missing camera,
+serial port or log, no display.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
         description=textwrap.fill(
             "Semi-autonomous peg transfer: the policy approaches (AUTO), you take over by moving the "
             "controller (MANUAL), a pedal or key hands back. In the window, Enter starts each transfer. "
-            "Subcommands: bench, calibrate.",
+            "Subcommands: bench, calibrate, marker.",
             width=78,
         ),
         epilog=_key_map_text(),
@@ -68,11 +72,19 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--position-only", action="store_true", help="ignore orientation (no IMU, colour marker)")
     parser.add_argument("--replay-log", type=pathlib.Path, help="--device replay: the session log to replay")
     hardware = parser.add_argument_group("hardware (--device handheld|webcam)")
+    hardware.add_argument("--controller", type=pathlib.Path, help="controller file: the marker (teleop marker)")
     hardware.add_argument("--imu-port", help="the IMU's serial port, e.g. /dev/ttyUSB0")
     hardware.add_argument("--pedal", help="the foot pedal's /dev/input/eventN (default: the clutch key)")
-    hardware.add_argument("--marker", choices=("color", "aruco"), default="color", help="handheld: the tip's marker")
-    hardware.add_argument("--camera", default="0", help="webcam: index or path")
-    hardware.add_argument("--intrinsics", help="webcam: camera intrinsics JSON")
+    hardware.add_argument(
+        "--marker", choices=("color", "aruco"), help="handheld without --controller: the tip's marker (color)"
+    )
+    hardware.add_argument(
+        "--camera",
+        help="webcam: index, /dev/videoN, stream URL or a recorded clip (default 0); "
+        "handheld: a recorded RGB-D folder instead of the RealSense",
+    )
+    hardware.add_argument("--intrinsics", help="webcam: camera intrinsics JSON (default: a 60-degree guess)")
+    hardware.add_argument("--loop", action="store_true", help="a recorded clip starts over at its end")
     return parser
 
 
@@ -82,6 +94,24 @@ def newest_policy(root: pathlib.Path = pathlib.Path("checkpoints")) -> pathlib.P
         return None
     candidates = [p.parent for p in root.glob("**/policy.json") if not p.parent.name.startswith(".")]
     return max(candidates, key=lambda p: (p / "policy.json").stat().st_mtime) if candidates else None
+
+
+def marker_config(args):
+    """The tracked marker: the controller file's, else the device's default (`--marker` for the handheld)."""
+    from teleop.devices.marker import MarkerConfig
+
+    if args.controller is not None:
+        if args.marker is not None:
+            raise _usage_error("--marker: the controller file names the marker; drop one of them")
+        try:
+            marker = MarkerConfig.from_json(args.controller)
+        except ValueError as error:
+            raise _usage_error(str(error)) from None
+    else:
+        marker = MarkerConfig(kind="color" if args.device == "handheld" and args.marker != "aruco" else "aruco")
+    if args.device == "webcam" and marker.kind != "aruco":
+        raise _usage_error("--device webcam tracks an ArUco marker; a colour marker needs --device handheld")
+    return marker
 
 
 def _make_device(args, model, mapping, clock):
@@ -105,16 +135,27 @@ def _make_device(args, model, mapping, clock):
         if args.headless:
             raise _usage_error("--device keyboard needs the window (drop --headless)")
         return KeyboardMouseDevice(speed_mm_s=args.key_speed / args.scale, clock=clock)
+    marker = marker_config(args)
     try:
         if args.device == "handheld":
             from teleop.devices.handheld import HandheldController
 
-            return HandheldController.realsense(marker=args.marker, imu_port=args.imu_port, pedal_path=args.pedal)
+            if args.camera is not None and not pathlib.Path(args.camera).is_dir():
+                raise _usage_error(f"--camera {args.camera}: the handheld plays a recorded RGB-D folder, not found")
+            return HandheldController.open(
+                marker, recording=args.camera, imu_port=args.imu_port, pedal_path=args.pedal, loop=args.loop
+            )
         from teleop.devices.webcam import WebcamController
 
-        camera = int(args.camera) if str(args.camera).isdigit() else args.camera
+        camera = "0" if args.camera is None else args.camera
+        camera = int(camera) if camera.isdigit() else camera
         return WebcamController.open_camera(
-            camera=camera, intrinsics=args.intrinsics, imu_port=args.imu_port, pedal_path=args.pedal
+            camera=camera,
+            intrinsics=args.intrinsics,
+            marker=marker,
+            imu_port=args.imu_port,
+            pedal_path=args.pedal,
+            loop=args.loop,
         )
     except ImportError as error:
         raise _usage_error(f"--device {args.device}: needs a missing package ({error.name})") from None
@@ -164,7 +205,10 @@ def run_main(argv: list[str]) -> int:
 
         frame = tuple(float(v) for v in CameraToScene.from_json(args.calibration).rotation_wxyz)
     hardware = args.device in ("handheld", "webcam")
-    position_only = args.position_only or (hardware and args.marker == "color" and args.imu_port is None)
+    if not hardware and (args.controller or args.marker or args.camera or args.intrinsics or args.loop):
+        raise _usage_error(f"--controller, --marker, --camera, --intrinsics, --loop: not for --device {args.device}")
+    marker = marker_config(args) if hardware else None
+    position_only = args.position_only or (hardware and marker.kind == "color" and args.imu_port is None)
     mapping = MappingConfig(scale=args.scale, controller_to_world_wxyz=frame, track_orientation=not position_only)
     autonomy = (
         AutonomyConfig(require_orientation=not position_only)
@@ -188,14 +232,22 @@ def run_main(argv: list[str]) -> int:
             raise _usage_error(str(error)) from None
         hooks.append(recorder)
     observers = [device.observe] if hasattr(device, "observe") else []
+    existed = log_path.exists()
     try:
-        device.connect()
-    except DeviceError as error:
-        raise _usage_error(str(error)) from None
-    try:
+        # The session (the policy compiled and warmed up) is ready before the device connects:
+        # a recorded clip starts playing at connect, and the first tick follows at once.
         with Session(
             device, policy, config, clock=clock, log_path=log_path, observers=observers, hooks=hooks
         ) as session:
+            try:
+                device.connect()
+            except DeviceError as error:
+                session.close()
+                if not existed:
+                    log_path.unlink(missing_ok=True)  # a header and no trial: nothing to keep
+                raise _usage_error(str(error)) from None
+            if hardware:
+                _print_controller(device, marker, args)
             results = _run_legs(session, device, legs, args, realtime=not simulated)
     finally:
         device.close()
@@ -209,7 +261,21 @@ def run_main(argv: list[str]) -> int:
     print(f"session log: {log_path}")
     if recorder is not None:
         print(f"video: {args.record} ({recorder.frames} frames)")
-    return 0 if all(r.success for r in results) else 1
+    return 1 if any(r.reason == "time limit" for r in results) else 0
+
+
+def _print_controller(device, marker, args) -> None:
+    """What the camera tracks, from where, and how orientation is found: one block at the start."""
+    source = device.source
+    print(f"controller: {source.describe() if hasattr(source, 'describe') else source.name}")
+    orientation = {"imu": f"the IMU on {args.imu_port}", "marker": "the marker", "none": "none (position only)"}
+    print(f"marker: {marker.describe()}; orientation from {orientation[device.orientation_source]}")
+    if args.device == "webcam" and args.intrinsics is None:
+        print(
+            "mjx-peg teleop: no --intrinsics: a 60-degree field of view is assumed, so tracked distances "
+            "carry a scale error (several percent); calibrate the camera for accurate motion",
+            file=sys.stderr,
+        )
 
 
 def result_line(result, mode: str) -> str:
@@ -304,6 +370,10 @@ def main(argv: list[str]) -> int:
         from teleop.calibration import calibrate_main
 
         return calibrate_main(argv[1:])
+    if argv and argv[0] == "marker":
+        from teleop.devices.marker import marker_main
+
+        return marker_main(argv[1:])
     try:
         return run_main(argv)
     except SystemExit as exit_:  # argparse: it has printed its message

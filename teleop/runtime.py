@@ -212,7 +212,7 @@ class TrialResult:
     success: bool
     """The ring ended on the target peg, released."""
     reason: str
-    """"complete", "time limit" or "stopped"."""
+    """"complete", "time limit", "stopped" (by the person) or "input ended" (a recording played out)."""
     T_s: float | None
     """Completion time on the session's clock: the person's wall-clock time in a live session,
     session time with a `SimulatedClock` (None if it failed)."""
@@ -365,6 +365,7 @@ def _jsonable_sample(sample: ControllerSample | None) -> dict | None:
         "clutch": bool(sample.clutch),
         "grip": float(sample.grip),
         "request_auto": bool(sample.request_auto),
+        **({"fault": sample.fault} if sample.fault else {}),
     }
 
 
@@ -754,6 +755,9 @@ class Session:
         )
         events = [*self._pending_events, *events]
         self._pending_events = []
+        finished = self.device.finished
+        if finished:
+            events.append(f"input ended: {finished}")
         mode = state.mode
         self._goal_reached = False
         if mode is not Mode.AUTO:
@@ -824,6 +828,8 @@ class Session:
             hook(self, info)
         if complete:
             self._end_trial(True, "complete")
+        elif finished:
+            self._end_trial(False, "input ended")
         elif self.time_s - self._trial_start_s >= self._trial.time_limit_s - 1e-9:
             self._end_trial(False, "time limit")
         return info

@@ -132,12 +132,22 @@ def controller_positions(records: Iterable[dict]) -> list[np.ndarray]:
     return positions
 
 
-def controller_travel_mm(records: Iterable[dict], min_step_mm: float = 0.0) -> float:
+TRAVEL_DEADBAND_MM = 0.5
+"""M's deadband: a controller position counts once it is this far from the last counted one.
+
+Tracking jitter (0.002-0.025 mm per frame at rest for the webcam, more in motion) would
+otherwise add to M along every second of the session; a hand's real motion moves the point
+out of the deadband within a frame or two, and straight strokes keep their length exactly.
+"""
+
+
+def controller_travel_mm(records: Iterable[dict], min_step_mm: float = TRAVEL_DEADBAND_MM) -> float:
     """M: the length of the controller's path (mm) over the tick records.
 
-    Consecutive positions are joined by straight lines (across a dropout too: the hand went
-    at least that far). With `min_step_mm` > 0, a position counts only once it is that far
-    from the last counted one, which keeps tracking jitter out of M.
+    The positions are the device's filtered ones, as the session used them. Consecutive
+    positions are joined by straight lines (across a dropout too: the hand went at least that
+    far). A position counts only once it is `min_step_mm` from the last counted one
+    (`TRAVEL_DEADBAND_MM`), which keeps tracking jitter out of M; 0 counts every step.
     """
     travel, last = 0.0, None
     for position in controller_positions(records):
@@ -179,7 +189,7 @@ def trial_records(records: Sequence[dict], trial: int) -> list[dict]:
     return [r for r in records if r.get("trial") == trial]
 
 
-def trial_metrics(records: Sequence[dict], min_step_mm: float = 0.0) -> list[TrialMetrics]:
+def trial_metrics(records: Sequence[dict], min_step_mm: float = TRAVEL_DEADBAND_MM) -> list[TrialMetrics]:
     """M, T and success of every trial in a log, computed from its records alone.
 
     A trial without a "trial_end" record (a killed session) is reported as failed, with the

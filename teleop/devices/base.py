@@ -22,6 +22,13 @@ class DeviceError(RuntimeError):
     """
 
 
+class EndOfRecordingError(DeviceError):
+    """A recorded source (a video clip, an RGB-D recording) has played to its end: the session ends.
+
+    The message names the source, for example "end of video clip.mp4 (450 frames, 15.0 s)".
+    """
+
+
 @dataclasses.dataclass(frozen=True)
 class ControllerSample:
     """One reading of the handheld controller (or of a device standing in for it)."""
@@ -38,6 +45,9 @@ class ControllerSample:
     """Jaw command in [0, 1]: 0 open, 1 closed."""
     request_auto: bool = False
     """An event (pedal tap, key) asking to hand control back to the policy (AUTO)."""
+    fault: str | None = None
+    """The device's own account of why the position or orientation is missing (for example
+    "camera lost: camera 0 stopped delivering frames"); None when it has no more to say."""
 
     def __post_init__(self):
         if self.position_mm is not None:
@@ -73,6 +83,14 @@ class Device(abc.ABC):
 
     def close(self) -> None:  # noqa: B027 (optional hook)
         """Releases the hardware and stops any reader thread; safe to call twice."""
+
+    @property
+    def finished(self) -> str | None:
+        """Why the device's input has ended for good (a recording played to its end), or None while it runs.
+
+        A session ends its trial when this is set (`teleop.runtime.Session`).
+        """
+        return None
 
     def __enter__(self) -> Device:
         self.connect()

@@ -15,7 +15,11 @@ Faults are reported, never raised from `latest()`:
   it ages (the runtime holds on samples older than its limit); a camera that fails outright
   makes `position_mm` None, and the reader reopens it until frames return;
 - `timestamp_s` is the capture time of the oldest input in the sample: the frame, or the IMU
-  reading when the orientation comes from the IMU. A stalled IMU therefore ages the sample.
+  reading when the orientation comes from the IMU. A stalled IMU therefore ages the sample;
+- the sample's `fault` names the cause of a missing position or orientation: "camera lost:
+  <the camera's error>", "marker lost" (not in view), or the IMU's error;
+- a recorded source that plays to its end (`teleop.devices.recording`) sets `finished`, and
+  the session ends.
 
 After any loss the filters restart, so a returning marker is reported where it is.
 """
@@ -33,14 +37,13 @@ from typing import Protocol
 
 import numpy as np
 
-from teleop.devices.base import ControllerSample, Device, DeviceError
+from teleop.devices.base import ControllerSample, Device, DeviceError, EndOfRecordingError
 from teleop.devices.imu import SerialImu
 from teleop.devices.keyboard import CommandKeys, KeyCommands
+from teleop.devices.marker import MarkerConfig
 from teleop.devices.pedal import EvdevPedal
 from teleop.devices.tracking import (
-    ArucoMarkerDetector,
     CameraIntrinsics,
-    ColorMarkerDetector,
     DepthMarkerTracker,
     MarkerObservation,
 )
@@ -296,6 +299,7 @@ class TrackedController(Device, abc.ABC):
         self._position_mm: np.ndarray | None = None
         self._marker_orientation: np.ndarray | None = None
         self._camera_error: str | None = None
+        self._finished: str | None = None
         self.frames_seen = 0
         self.frames_tracked = 0
 
@@ -336,6 +340,11 @@ class TrackedController(Device, abc.ABC):
                     continue
             try:
                 frame = self.source.read(timeout_s=0.2)
+            except EndOfRecordingError as error:
+                logger.info("%s", error)
+                with self._lock:
+                    self._finished = str(error)
+                return
             except DeviceError as error:
                 logger.warning("%s; position unavailable, will retry", error)
                 self.lose_camera(str(error))
@@ -394,6 +403,12 @@ class TrackedController(Device, abc.ABC):
             self.frames_tracked += observation is not None
         return observation
 
+    @property
+    def finished(self) -> str | None:
+        """Why the frames ended for good (a recording played to its end), or None."""
+        with self._lock:
+            return self._finished
+
     def lose_camera(self, error: str) -> None:
         """The camera failed: no position until frames return (the last capture time stays)."""
         with self._lock:
@@ -411,7 +426,7 @@ class TrackedController(Device, abc.ABC):
             camera_error, frame_time, position = self._camera_error, self._frame_time_s, self._position_mm
         faults = []
         if camera_error:
-            faults.append(camera_error)
+            faults.append(f"camera lost: {camera_error}")
         elif frame_time is None:
             faults.append(f"{self.source.name}: no frame yet")
         elif position is None:
@@ -434,8 +449,12 @@ class TrackedController(Device, abc.ABC):
             if self._frame_time_s is None:
                 return None
             timestamp_s, position = self._frame_time_s, self._position_mm
-            marker_orientation = self._marker_orientation
-        orientation, grip = None, self.keys.grip
+            marker_orientation, camera_error = self._marker_orientation, self._camera_error
+        orientation, grip, fault = None, self.keys.grip, None
+        if camera_error:
+            fault = f"camera lost: {camera_error}"
+        elif position is None:
+            fault = "marker lost"
         if self.imu is not None:
             imu_state = self.imu.state()
             if imu_state.grip is not None:
@@ -443,6 +462,8 @@ class TrackedController(Device, abc.ABC):
             if self.orientation_source == "imu" and imu_state.orientation_wxyz is not None:
                 orientation = quat_multiply(self.imu_alignment_wxyz, imu_state.orientation_wxyz)
                 timestamp_s = min(timestamp_s, imu_state.timestamp_s)
+            elif self.orientation_source == "imu" and fault is None:
+                fault = imu_state.error or f"IMU {self.imu.port}: no reading yet"
         if self.orientation_source == "marker":
             orientation = marker_orientation
         clutch, request_auto = self.keys.clutch, self.keys.take_request_auto()
@@ -456,13 +477,14 @@ class TrackedController(Device, abc.ABC):
             clutch=clutch,
             grip=grip,
             request_auto=request_auto,
+            fault=fault,
         )
 
 
 class HandheldController(TrackedController):
     """The paper's handheld controller: depth-camera tip tracking, IMU orientation, foot pedal.
 
-    Construct it from parts, or with `HandheldController.realsense(...)` for the usual set-up.
+    Construct it from parts, or with `HandheldController.open(...)` for the usual set-up.
     See `TrackedController` for the arguments it shares; `tracker` locates the marker in each
     colour and depth frame.
     """
@@ -484,58 +506,46 @@ class HandheldController(TrackedController):
         return self.tracker.locate(frame.color, frame.depth, frame.intrinsics)
 
     @classmethod
-    def realsense(
+    def open(
         cls,
-        marker: str = "color",
+        marker: MarkerConfig | None = None,
+        recording: str | None = None,
         imu_port: str | None = None,
         imu_baudrate: int = 115200,
         pedal_path: str | None = None,
         pedal_key: int | str = "KEY_B",
-        hsv_low: tuple[int, int, int] = (40, 80, 60),
-        hsv_high: tuple[int, int, int] = (85, 255, 255),
-        aruco_dictionary: str = "DICT_4X4_50",
-        aruco_id: int | None = None,
-        marker_length_mm: float | None = None,
-        ball_radius_mm: float = 0.0,
         width: int = 640,
         height: int = 480,
         fps: int = 30,
         serial_number: str | None = None,
+        loop: bool = False,
     ) -> HandheldController:
-        """The handheld on a RealSense camera (nothing opens until `connect`).
+        """The handheld on a RealSense camera, or on a recorded RGB-D folder (nothing opens until `connect`).
 
         Args:
-            marker: "color" (a coloured ball or disc; `hsv_low`/`hsv_high`) or "aruco"
-                (`aruco_dictionary`, `aruco_id`, and `marker_length_mm` for its orientation).
+            marker: the tip's marker (`MarkerConfig`, e.g. from a controller file); None: the
+                default colour ball. An ArUco marker also gives orientation without an IMU.
+            recording: an RGB-D recording folder (`teleop.devices.recording.RgbdRecording`)
+                to play instead of the live camera.
             imu_port: the IMU's serial port; None for no IMU (orientation from an ArUco marker, or none).
             imu_baudrate: the IMU port's speed.
             pedal_path: the foot pedal's /dev/input/eventN; None to use the clutch key.
             pedal_key: the key the pedal sends (evdev name or code).
-            hsv_low: the colour marker's HSV lower bound.
-            hsv_high: the colour marker's HSV upper bound.
-            aruco_dictionary: the ArUco dictionary.
-            aruco_id: the ArUco marker's id (None: the lowest in view).
-            marker_length_mm: the ArUco marker's side.
-            ball_radius_mm: a ball marker's radius (the tracked point moves to its centre).
             width: the camera's stream width.
             height: the camera's stream height.
             fps: the camera's frame rate.
             serial_number: which RealSense, if several.
+            loop: a recording starts over at its end instead of ending the session.
         """
-        if marker == "color":
-            tracker = DepthMarkerTracker(ColorMarkerDetector(hsv_low, hsv_high), surface_offset_mm=ball_radius_mm)
-        elif marker == "aruco":
-            detector = ArucoMarkerDetector(aruco_dictionary, aruco_id)
-            tracker = DepthMarkerTracker(detector, depth_method="plane", marker_length_mm=marker_length_mm)
-        else:
-            raise ValueError(f"marker: must be 'color' or 'aruco', got {marker!r}")
+        from teleop.devices.recording import RgbdRecording
+
+        marker = marker or MarkerConfig(kind="color")
         imu = SerialImu(imu_port, imu_baudrate) if imu_port else None
         pedal = EvdevPedal(pedal_path, clutch_key=pedal_key) if pedal_path else None
-        orientation_source = "imu" if imu else ("marker" if marker == "aruco" and marker_length_mm else "none")
-        return cls(
-            RealSenseCamera(width, height, fps, serial_number),
-            tracker,
-            imu=imu,
-            pedal=pedal,
-            orientation_source=orientation_source,
+        orientation_source = "imu" if imu else ("marker" if marker.kind == "aruco" else "none")
+        source = (
+            RgbdRecording(recording, loop=loop)
+            if recording is not None
+            else RealSenseCamera(width, height, fps, serial_number)
         )
+        return cls(source, marker.depth_tracker(), imu=imu, pedal=pedal, orientation_source=orientation_source)

@@ -30,6 +30,7 @@ def _sample(controller: dict, timestamp_s: float) -> ControllerSample:
         clutch=bool(controller.get("clutch", False)),
         grip=float(controller.get("grip", 0.0)),
         request_auto=bool(controller.get("request_auto", False)),
+        fault=controller.get("fault"),
     )
 
 

@@ -285,9 +285,11 @@ class ArucoMarkerDetector:
     Args:
         dictionary: a predefined dictionary's name, e.g. "DICT_4X4_50".
         marker_id: the id to track; None tracks the lowest id in view.
+        edge_refinement: refine the corners by fitting the square's edges (`refine_square_edges`);
+            False keeps OpenCV's sub-pixel corners.
     """
 
-    def __init__(self, dictionary: str = "DICT_4X4_50", marker_id: int | None = None):
+    def __init__(self, dictionary: str = "DICT_4X4_50", marker_id: int | None = None, edge_refinement: bool = True):
         if not dictionary.startswith("DICT_") or not hasattr(cv2.aruco, dictionary):
             raise ValueError(f"dictionary: {dictionary!r} is not one of cv2.aruco's predefined dictionaries")
         self.dictionary_name = dictionary
@@ -295,6 +297,7 @@ class ArucoMarkerDetector:
         if marker_id is not None and not 0 <= marker_id < self.dictionary.bytesList.shape[0]:
             raise ValueError(f"marker_id: {marker_id} is not in {dictionary}")
         self.marker_id = marker_id
+        self.edge_refinement = edge_refinement
         parameters = cv2.aruco.DetectorParameters()
         parameters.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         self._detector = cv2.aruco.ArucoDetector(self.dictionary, parameters)
@@ -311,11 +314,84 @@ class ArucoMarkerDetector:
             return None
         index = int(candidates[0])
         quad = corners[index].reshape(4, 2).astype(np.float64)
+        if self.edge_refinement:
+            quad = refine_square_edges(gray, quad, self.dictionary.markerSize + 2)
         mask = np.zeros(gray.shape, np.uint8)
         cv2.fillConvexPoly(mask, np.round(quad * 16).astype(np.int32), 255, lineType=cv2.LINE_8, shift=4)
         return MarkerDetection(
             center_px=_diagonal_intersection(quad), mask=mask > 0, corners_px=quad, marker_id=int(ids[index])
         )
+
+
+def refine_square_edges(gray: np.ndarray, quad: np.ndarray, cells: int) -> np.ndarray:
+    """A square marker's corners, refined by fitting a line to each of its four edges.
+
+    OpenCV's sub-pixel corner refinement pulls a square's corners 0.1-0.2 px inwards, which
+    is a 0.3-0.5% depth error from `aruco_pose` (1-1.5 mm at 300 mm for a 30 mm marker). The
+    edges of the black square against its white border carry the same information without
+    that bias: along each edge, the point where the intensity crosses half way between the
+    black inside and the white outside lies on the true edge under a symmetric blur, and a
+    straight edge stays straight under perspective. The corners are where the fitted lines
+    meet.
+
+    Args:
+        gray: the (H, W) image.
+        quad: (4, 2) corners found by the detector, in order around the square.
+        cells: the marker's side in cells (its bits plus the black border), which bounds
+            how far across an edge the profile may look.
+
+    Returns:
+        The refined (4, 2) corners; the detector's where an edge cannot be fitted or a
+        corner would move more than 1.5 px.
+    """
+    quad = np.asarray(quad, dtype=np.float64)
+    center = quad.mean(axis=0)
+    side_px = float(np.mean(np.linalg.norm(np.roll(quad, -1, axis=0) - quad, axis=1)))
+    reach = min(3.0, 0.4 * side_px / cells)  # inside the black border and the white zone around it
+    if reach < 1.0:
+        return quad
+    offsets = np.linspace(-reach, reach, 4 * int(np.ceil(reach)) + 1)
+    fractions = np.linspace(0.2, 0.8, 16)
+    lines = []
+    for i in range(4):
+        start, end = quad[i], quad[(i + 1) % 4]
+        along = (end - start) / np.linalg.norm(end - start)
+        normal = np.array([-along[1], along[0]])
+        if normal @ (start - center) < 0:
+            normal = -normal  # outwards, from black to white
+        points = start + np.outer(fractions, end - start)
+        samples = points[:, None, :] + offsets[None, :, None] * normal
+        maps = samples.astype(np.float32)
+        profile = cv2.remap(gray, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR).astype(np.float64)
+        dark, light = profile[:, :2].mean(axis=1), profile[:, -2:].mean(axis=1)
+        level = 0.5 * (dark + light)
+        edge_points = []
+        for row, (values, half, contrast) in enumerate(zip(profile, level, light - dark, strict=True)):
+            if contrast < 20.0:
+                continue
+            above = np.flatnonzero(values >= half)
+            if len(above) == 0 or above[0] == 0:
+                continue
+            k = above[0]
+            fraction = (half - values[k - 1]) / max(values[k] - values[k - 1], 1e-9)
+            edge_points.append(points[row] + (offsets[k - 1] + fraction * (offsets[k] - offsets[k - 1])) * normal)
+        if len(edge_points) < 6:
+            return quad
+        edge_points = np.asarray(edge_points)
+        mean = edge_points.mean(axis=0)
+        direction = np.linalg.svd(edge_points - mean, full_matrices=False)[2][0]
+        lines.append((mean, direction))
+    refined = np.empty_like(quad)
+    for i in range(4):
+        (p0, d0), (p1, d1) = lines[i - 1], lines[i]  # the edges that meet at corner i
+        matrix = np.array([d0, -d1]).T
+        if abs(np.linalg.det(matrix)) < 1e-9:
+            return quad
+        s_, _ = np.linalg.solve(matrix, p1 - p0)
+        refined[i] = p0 + s_ * d0
+    if np.max(np.linalg.norm(refined - quad, axis=1)) > 1.5:
+        return quad
+    return refined
 
 
 def _diagonal_intersection(quad: np.ndarray) -> np.ndarray:
@@ -398,13 +474,16 @@ class DepthMarkerTracker:
     The marker's pixels (eroded, to keep clear of its edge where depth mixes with the
     background) that have a depth in range give the depth. With `depth_method="mean"` the
     depth is a robust mean (median, then the mean of the points near it) and the centre
-    pixel is deprojected at it: right for a ball or a disc facing the camera. With
+    pixel is deprojected at it: right for a disc facing the camera. With
     `depth_method="plane"` a plane is fitted to the marker's 3-D points and cut by the
-    centre's ray: right for a flat marker at any tilt (ArUco markers).
+    centre's ray: right for a flat marker at any tilt (ArUco markers). With
+    `depth_method="sphere"` a sphere of radius `ball_radius_mm` is fitted to the points (Gauss-
+    Newton on the centre): a ball's centre, which the mean depth of its visible cap misses by
+    about a fifth to a third of its radius.
 
     Args:
         detector: a `ColorMarkerDetector` or `ArucoMarkerDetector`.
-        depth_method: "mean" or "plane".
+        depth_method: "mean", "plane" or "sphere".
         depth_range_mm: depths outside (near, far) are invalid.
         min_valid_pixels: fewer valid depths than this and the marker counts as lost.
         erode_px: how far inside its outline the marker's depth is read.
@@ -412,6 +491,7 @@ class DepthMarkerTracker:
             point at the ball's centre instead of its visible surface).
         marker_length_mm: an ArUco marker's side; with it, observations carry the marker's
             orientation from `aruco_pose`.
+        ball_radius_mm: the ball's radius, for `depth_method="sphere"`.
     """
 
     def __init__(
@@ -423,9 +503,12 @@ class DepthMarkerTracker:
         erode_px: int = 2,
         surface_offset_mm: float = 0.0,
         marker_length_mm: float | None = None,
+        ball_radius_mm: float | None = None,
     ):
-        if depth_method not in ("mean", "plane"):
-            raise ValueError(f"depth_method: must be 'mean' or 'plane', got {depth_method!r}")
+        if depth_method not in ("mean", "plane", "sphere"):
+            raise ValueError(f"depth_method: must be 'mean', 'plane' or 'sphere', got {depth_method!r}")
+        if depth_method == "sphere" and not (ball_radius_mm is not None and ball_radius_mm > 0):
+            raise ValueError(f"ball_radius_mm: 'sphere' needs a positive radius, got {ball_radius_mm!r}")
         if not 0 <= depth_range_mm[0] < depth_range_mm[1]:
             raise ValueError(f"depth_range_mm: expected 0 <= near < far, got {depth_range_mm}")
         if min_valid_pixels < 3:
@@ -438,6 +521,7 @@ class DepthMarkerTracker:
         self.min_valid_pixels = min_valid_pixels
         self.surface_offset_mm = surface_offset_mm
         self.marker_length_mm = marker_length_mm
+        self.ball_radius_mm = ball_radius_mm
         self._erode_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * erode_px + 1,) * 2) if erode_px else None
 
     def locate(
@@ -474,6 +558,10 @@ class DepthMarkerTracker:
             along_ray = float(normal @ ray)
             if abs(along_ray) > 0.1 * np.linalg.norm(ray):  # the plane is not seen edge-on
                 position = ray * float(normal @ centroid) / along_ray
+        if self.depth_method == "sphere" and np.count_nonzero(inliers) >= self.min_valid_pixels:
+            pixels = np.stack([cols[inliers], rows[inliers]], axis=1)
+            points = deproject_pixels(intrinsics, pixels, depths_mm[inliers])
+            position = _fit_sphere_center(points, self.ball_radius_mm)
         if position is None:
             position = ray * float(np.mean(depths_mm[inliers]))
         if self.surface_offset_mm:
@@ -489,6 +577,23 @@ class DepthMarkerTracker:
             orientation_wxyz=orientation,
             valid_depth_pixels=int(np.count_nonzero(inliers)),
         )
+
+
+def _fit_sphere_center(points: np.ndarray, radius: float, iterations: int = 10) -> np.ndarray | None:
+    """The centre of the sphere of known `radius` through (N, 3) surface points (Gauss-Newton), or None."""
+    mean = points.mean(axis=0)
+    center = mean + radius * mean / np.linalg.norm(mean)  # behind the visible cap, along the view
+    for _ in range(iterations):
+        offsets = points - center
+        distances = np.linalg.norm(offsets, axis=1)
+        if np.any(distances < 1e-9):
+            return None
+        jacobian = -offsets / distances[:, None]  # d(|p - c| - r)/dc
+        step = np.linalg.lstsq(jacobian, radius - distances, rcond=None)[0]
+        center = center + step
+        if np.linalg.norm(step) < 1e-5:
+            break
+    return center if np.all(np.isfinite(center)) else None
 
 
 class ArucoPoseTracker:

@@ -1,7 +1,9 @@
 """The plain-webcam controller: the pose of an ArUco marker on the controller, from one camera.
 
 For users without a depth camera. The marker's four corners give its full pose through
-`cv2.solvePnP` (IPPE_SQUARE); the tool tip is a fixed offset in the marker's frame. Depth
+`cv2.solvePnP` (IPPE_SQUARE); the tool tip is a fixed offset in the marker's frame (the
+marker's dictionary, id, size and tip offset: a `MarkerConfig`, from a controller file). The
+frames come from a live camera or stream, or from a recorded clip played at its own rate. Depth
 accuracy needs calibrated intrinsics (`CameraIntrinsics.from_json`, e.g. from OpenCV's
 chessboard calibration); `CameraIntrinsics.from_fov` is a rough stand-in. An IMU and a foot
 pedal can be added as for the handheld.
@@ -10,20 +12,25 @@ pedal can be added as for the handheld.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import cv2
 
 from teleop.devices.base import DeviceError
 from teleop.devices.handheld import Frame, TrackedController
 from teleop.devices.imu import SerialImu
+from teleop.devices.marker import MarkerConfig
 from teleop.devices.pedal import EvdevPedal
-from teleop.devices.tracking import ArucoMarkerDetector, ArucoPoseTracker, CameraIntrinsics, MarkerObservation
+from teleop.devices.recording import VideoClip, is_video_clip
+from teleop.devices.tracking import ArucoPoseTracker, CameraIntrinsics, MarkerObservation
 from teleop.filters import OneEuroFilter, QuaternionOneEuroFilter
 
 
 class VideoCaptureCamera:
-    """A camera through `cv2.VideoCapture` (a device index, a /dev/videoN path, a file or a URL).
+    """A live camera through `cv2.VideoCapture` (a device index, a /dev/videoN path or a stream URL).
+
+    Frames are stamped when they arrive. A recorded file is a `VideoClip` instead, played at
+    its own frame rate.
 
     Args:
         camera: the index (0, 1, ...) or path.
@@ -103,40 +110,43 @@ class WebcamController(TrackedController):
         cls,
         camera: int | str = 0,
         intrinsics: CameraIntrinsics | str | None = None,
-        marker_length_mm: float = 30.0,
-        aruco_dictionary: str = "DICT_4X4_50",
-        aruco_id: int | None = None,
-        tip_offset_mm: Sequence[float] = (0.0, 0.0, 0.0),
+        marker: MarkerConfig | None = None,
         imu_port: str | None = None,
         pedal_path: str | None = None,
         pedal_key: int | str = "KEY_B",
         horizontal_fov_deg: float = 60.0,
+        loop: bool = False,
     ) -> WebcamController:
-        """The webcam controller on a `cv2.VideoCapture` camera (nothing opens until `connect`).
+        """The webcam controller on a camera, a stream or a recorded clip (nothing opens until `connect`).
 
         Args:
-            camera: the camera's index or path.
+            camera: the camera's index, /dev/videoN path or stream URL (live), or a video file
+                (a recorded clip, played at its own frame rate; `teleop.devices.recording.VideoClip`).
             intrinsics: `CameraIntrinsics`, a path to their JSON, or None for a 640x480 guess
                 from `horizontal_fov_deg` (positions then carry a scale error).
-            marker_length_mm: the marker's black square's side.
-            aruco_dictionary: the ArUco dictionary.
-            aruco_id: the marker's id (None: the lowest in view).
-            tip_offset_mm: the tool tip in the marker's frame (x right, y up, z out of its face).
+            marker: the ArUco marker (`MarkerConfig`, e.g. from a controller file); None: the
+                default 30 mm DICT_4X4_50 marker, lowest id in view.
             imu_port: an IMU's serial port for orientation instead of the marker's.
             pedal_path: the foot pedal's /dev/input/eventN; None to use the clutch key.
             pedal_key: the key the pedal sends.
             horizontal_fov_deg: the field of view assumed without intrinsics.
+            loop: a recorded clip starts over at its end instead of ending the session.
         """
         if intrinsics is None:
             intrinsics = CameraIntrinsics.from_fov(640, 480, horizontal_fov_deg)
         elif not isinstance(intrinsics, CameraIntrinsics):
             intrinsics = CameraIntrinsics.from_json(intrinsics)
-        tracker = ArucoPoseTracker(ArucoMarkerDetector(aruco_dictionary, aruco_id), marker_length_mm, tip_offset_mm)
+        marker = marker or MarkerConfig()
         imu = SerialImu(imu_port) if imu_port else None
         pedal = EvdevPedal(pedal_path, clutch_key=pedal_key) if pedal_path else None
+        source = (
+            VideoClip(camera, intrinsics, loop=loop)
+            if is_video_clip(camera)
+            else VideoCaptureCamera(camera, intrinsics)
+        )
         return cls(
-            VideoCaptureCamera(camera, intrinsics),
-            tracker,
+            source,
+            marker.pose_tracker(),
             imu=imu,
             pedal=pedal,
             orientation_source="imu" if imu else "marker",

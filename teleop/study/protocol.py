@@ -22,6 +22,9 @@ from teleop.config import TrialConfig
 LEG_SEQUENCE: tuple[tuple[int, int], ...] = ((1, 2), (2, 3), (3, 1))
 """(start position, target position) of the legs of one procedure."""
 
+ENDING_REASONS = ("stopped", "input ended")
+"""Trial end reasons that end the session (the person stopped it; the recorded input ended)."""
+
 PAPER_REPEATS = 9
 """The paper's participants carried out the procedure nine times."""
 
@@ -67,7 +70,7 @@ class LegResult:
     """Index of the runtime trial (in the session log)."""
     success: bool
     reason: str
-    """"complete", "time limit" or "stopped"."""
+    """"complete", "time limit", "stopped" or "input ended"."""
     T_s: float | None
     """Completion time (None if the leg failed)."""
     M_mm: float
@@ -140,7 +143,8 @@ def run_protocol(
             place) and before its clock starts; it may wait for the person (the window waits
             for Enter). False: the person stopped (the leg is recorded as "stopped").
 
-    A leg ended as "stopped" (the window closed) ends the protocol.
+    A leg ended as "stopped" (the window closed) or "input ended" (a recorded controller
+    clip played out) ends the protocol.
     """
     results: list[LegResult] = []
     for leg in legs:
@@ -176,7 +180,7 @@ def run_protocol(
         results.append(leg_result)
         if on_leg_end is not None:
             on_leg_end(leg_result)
-        if result.reason == "stopped":
+        if result.reason in ENDING_REASONS:
             break
     return results
 
