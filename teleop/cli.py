@@ -108,7 +108,8 @@ def marker_config(args):
         except ValueError as error:
             raise _usage_error(str(error)) from None
     else:
-        marker = MarkerConfig(kind="color" if args.device == "handheld" and args.marker != "aruco" else "aruco")
+        color = args.marker == "color" or (args.device == "handheld" and args.marker is None)
+        marker = MarkerConfig(kind="color" if color else "aruco")
     if args.device == "webcam" and marker.kind != "aruco":
         raise _usage_error("--device webcam tracks an ArUco marker; a colour marker needs --device handheld")
     return marker

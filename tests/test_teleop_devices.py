@@ -374,7 +374,7 @@ def test_missing_ports_and_cameras_get_one_line_errors():
     with pytest.raises(DeviceError, match=r"/dev/input/event99"):
         EvdevPedal("/dev/input/event99", clutch_key=48).connect()  # no evdev here, or no such node
     with pytest.raises(DeviceError, match=r"^RealSense camera"):
-        HandheldController.realsense().connect()  # no pyrealsense2 here, or no camera
+        HandheldController.open().connect()  # no pyrealsense2 here, or no camera
 
 
 # --- Pedal and keys -------------------------------------------------------------------------

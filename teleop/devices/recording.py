@@ -93,10 +93,10 @@ class _RecordedSource:
 
     name = "recording"
 
-    def __init__(self, clock: Callable[[], float], loop: bool):
+    def __init__(self, clock: Callable[[], float], loop: bool, sleep: Callable[[float], None]):
         self.clock = clock
         self.loop = loop
-        self.playback = Playback(clock)
+        self.playback = Playback(clock, sleep)
         self.frames_read = 0
         self._period_s = 1.0 / 30.0
         self._pending: tuple[float, np.ndarray, np.ndarray | None] | None = None
@@ -181,6 +181,7 @@ class VideoClip(_RecordedSource):
         intrinsics: the intrinsics of the camera that recorded it (their size must match the video's).
         clock: the controller's clock.
         loop: start over at the end instead of ending the session.
+        sleep: how to wait for a frame's time (`time.sleep`).
     """
 
     def __init__(
@@ -189,8 +190,9 @@ class VideoClip(_RecordedSource):
         intrinsics: CameraIntrinsics,
         clock: Callable[[], float] = time.monotonic,
         loop: bool = False,
+        sleep: Callable[[float], None] = time.sleep,
     ):
-        super().__init__(clock, loop)
+        super().__init__(clock, loop, sleep)
         self.path = Path(path)
         self.intrinsics = intrinsics
         self.name = f"video {self.path}"
@@ -258,10 +260,17 @@ class RgbdRecording(_RecordedSource):
         folder: the recording.
         clock: the controller's clock.
         loop: start over at the end instead of ending the session.
+        sleep: how to wait for a frame's time (`time.sleep`).
     """
 
-    def __init__(self, folder: str | Path, clock: Callable[[], float] = time.monotonic, loop: bool = False):
-        super().__init__(clock, loop)
+    def __init__(
+        self,
+        folder: str | Path,
+        clock: Callable[[], float] = time.monotonic,
+        loop: bool = False,
+        sleep: Callable[[float], None] = time.sleep,
+    ):
+        super().__init__(clock, loop, sleep)
         self.folder = Path(folder)
         self.name = f"RGB-D recording {self.folder}"
         self.intrinsics: CameraIntrinsics | None = None
