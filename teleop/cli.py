@@ -11,10 +11,10 @@ Without `--checkpoint`, semi-autonomous mode uses the newest policy under `check
 Without `--headless` the session runs in a window (`teleop.window`): each transfer starts when
 the person presses Enter, and a summary stays on screen until the window is closed. A recorded
 controller clip (`--camera clip.mp4`) plays at its own frame rate and ends the session at its
-end. Exit status: 0 when the session ended (transfers done, the window closed, the recording
-played out); 1 when a transfer ran out of time; 2 with a one-line message naming the problem
-for bad arguments, a missing or corrupt checkpoint or controller file, a missing camera,
-serial port or log, no display.
+end. Exit status: 0 when every transfer was done, or the recording played out; 1 when a
+transfer failed (out of time, or stopped by closing the window); 2 with a one-line message
+naming the problem for bad arguments, a missing or corrupt checkpoint or controller file, a
+missing camera, serial port or log, no display.
 """
 
 from __future__ import annotations
@@ -262,7 +262,7 @@ def run_main(argv: list[str]) -> int:
     print(f"session log: {log_path}")
     if recorder is not None:
         print(f"video: {args.record} ({recorder.frames} frames)")
-    return 1 if any(r.reason == "time limit" for r in results) else 0
+    return 0 if all(r.success or r.reason == "input ended" for r in results) else 1
 
 
 def _print_controller(device, marker, args) -> None:

@@ -347,3 +347,32 @@ def test_camera_arguments_are_checked(argv, message, tmp_path, capsys):
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("mjx-peg teleop:")]
     assert len(err) == 1 and message.replace("{tmp}", str(tmp_path)) in err[0], err
     assert not log.exists()  # no session ran: no log is left behind
+
+
+def test_a_lost_camera_is_named_as_such_not_as_a_lost_marker(marker_frames):
+    from teleop.autonomy import sample_fault
+    from teleop.config import AutonomyConfig
+    from teleop.devices.handheld import CallableFrameSource
+    from teleop.devices.webcam import WebcamController
+
+    frames = iter(marker_frames[:3])
+
+    def read_images():
+        frame = next(frames, None)
+        if frame is None:
+            raise OSError("USB cable unplugged")
+        return frame, None
+
+    source = CallableFrameSource(read_images, INTRINSICS, name="camera 0")
+    controller = WebcamController(source, MarkerConfig(marker_id=0).pose_tracker())
+    for _ in range(3):
+        controller.process_frame(source.read(timeout_s=0.1))
+    assert controller.latest().fault is None and controller.latest().position_mm is not None
+    with pytest.raises(DeviceError) as caught:
+        source.read(timeout_s=0.1)
+    controller.lose_camera(str(caught.value))  # what the reader thread does on a failed read
+    sample = controller.latest()
+    assert sample.position_mm is None
+    assert sample.fault == "camera lost: camera 0 failed: USB cable unplugged"
+    assert sample_fault(AutonomyConfig(), sample, sample.timestamp_s) == sample.fault
+    assert controller.faults() == [sample.fault]
