@@ -71,6 +71,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--calibration", type=pathlib.Path, help="camera-to-scene calibration JSON (its rotation)")
     parser.add_argument("--position-only", action="store_true", help="ignore orientation (no IMU, colour marker)")
     parser.add_argument("--replay-log", type=pathlib.Path, help="--device replay: the session log to replay")
+    add_hardware_arguments(parser)
+    return parser
+
+
+def add_hardware_arguments(parser: argparse.ArgumentParser) -> None:
+    """The camera, marker, IMU and pedal options of `--device handheld|webcam` (teleop and study run)."""
     hardware = parser.add_argument_group("hardware (--device handheld|webcam)")
     hardware.add_argument("--controller", type=pathlib.Path, help="controller file: the marker (teleop marker)")
     hardware.add_argument("--imu-port", help="the IMU's serial port, e.g. /dev/ttyUSB0")
@@ -85,7 +91,6 @@ def _parser() -> argparse.ArgumentParser:
     )
     hardware.add_argument("--intrinsics", help="webcam: camera intrinsics JSON (default: a 60-degree guess)")
     hardware.add_argument("--loop", action="store_true", help="a recorded clip starts over at its end")
-    return parser
 
 
 def newest_policy(root: pathlib.Path = pathlib.Path("checkpoints")) -> pathlib.Path | None:
@@ -115,7 +120,7 @@ def marker_config(args):
     return marker
 
 
-def _make_device(args, model, mapping, clock):
+def make_device(args, model, mapping, clock):
     """The named device (hardware modules imported only when named)."""
     from teleop.devices.base import DeviceError
 
@@ -221,7 +226,7 @@ def run_main(argv: list[str]) -> int:
     model = scene_lib.load_scene(env_config.scene_file or scene_lib.asset_path(env_config.layout))
     simulated = args.device in ("scripted", "replay")
     clock = SimulatedClock() if simulated else time.monotonic
-    device = _make_device(args, model, mapping, clock)
+    device = make_device(args, model, mapping, clock)
     log_path = args.log or pathlib.Path("runs/teleop") / time.strftime("%Y%m%d-%H%M%S.jsonl")
     hooks, recorder = [], None
     if args.record is not None:
@@ -234,22 +239,26 @@ def run_main(argv: list[str]) -> int:
         hooks.append(recorder)
     observers = [device.observe] if hasattr(device, "observe") else []
     existed = log_path.exists()
+
+    def connect(session) -> None:
+        """Connects the device once the session and the window are ready (a recording starts playing)."""
+        try:
+            device.connect()
+        except DeviceError as error:
+            session.close()
+            if not existed:
+                log_path.unlink(missing_ok=True)  # a header and no trial: nothing to keep
+            raise _usage_error(str(error)) from None
+        if hardware:
+            _print_controller(device, marker, args)
+
     try:
-        # The session (the policy compiled and warmed up) is ready before the device connects:
-        # a recorded clip starts playing at connect, and the first tick follows at once.
+        # The policy is compiled and warm (the session) and the window is open before the device
+        # connects: a recorded clip starts playing at connect, and the first tick follows at once.
         with Session(
             device, policy, config, clock=clock, log_path=log_path, observers=observers, hooks=hooks
         ) as session:
-            try:
-                device.connect()
-            except DeviceError as error:
-                session.close()
-                if not existed:
-                    log_path.unlink(missing_ok=True)  # a header and no trial: nothing to keep
-                raise _usage_error(str(error)) from None
-            if hardware:
-                _print_controller(device, marker, args)
-            results = _run_legs(session, device, legs, args, realtime=not simulated)
+            results = _run_legs(session, device, legs, args, realtime=not simulated, connect=connect)
     finally:
         device.close()
         if recorder is not None:
@@ -281,7 +290,12 @@ def _print_controller(device, marker, args) -> None:
 
 def result_line(result, mode: str) -> str:
     """One line of a transfer's result (a `teleop.study.protocol.LegResult`; printed and shown in the window)."""
-    outcome = f"T {result.T_s:.2f} s" if result.success else f"failed ({result.reason})"
+    if result.success:
+        outcome = f"T {result.T_s:.2f} s"
+    elif result.reason == "input ended":
+        outcome = "not done (the recording ended)"
+    else:
+        outcome = f"failed ({result.reason})"
     decisions = f", {result.decisions} policy decisions" if mode == "semi" else ""
     return (
         f"transfer {result.leg.number + 1}: {result.leg.source} -> {result.leg.target} ({mode}): {outcome}, "
@@ -289,12 +303,14 @@ def result_line(result, mode: str) -> str:
     )
 
 
-def _run_legs(session, device, legs, args, realtime: bool) -> list:
+def _run_legs(session, device, legs, args, realtime: bool, connect) -> list:
     """The legs (the paper's protocol, or one transfer), headless or in the window; their results.
 
-    In the window each leg starts when the person presses Enter, and the summary stays on
-    screen until the window is closed. Every leg starts from a defined state: the tool in
-    region A, the ring on the leg's start peg (put back there if the previous leg failed).
+    In the window each leg starts when the person presses Enter (at once when a recording
+    drives the session), and the summary stays on screen until the window is closed. Every
+    leg starts from a defined state: the tool in region A, the ring on the leg's start peg
+    (put back there if the previous leg failed). `connect(session)` connects the device,
+    once the window is open.
     """
     from teleop.study.protocol import run_protocol
 
@@ -313,7 +329,10 @@ def _run_legs(session, device, legs, args, realtime: bool) -> list:
         lines[:] = [line]
 
     window = None if args.headless else _open_window(session, device, args)
+    recorded = getattr(getattr(device, "source", None), "recorded", False)
+    wait = window is not None and not recorded
     try:
+        connect(session)
         results = run_protocol(
             session,
             legs,
@@ -322,7 +341,7 @@ def _run_legs(session, device, legs, args, realtime: bool) -> list:
             on_leg_start=on_leg_start,
             on_leg_end=on_leg_end,
             realtime=realtime,
-            ready=None if window is None else lambda s: window.wait_for_start(current["text"], lines),
+            ready=(lambda s: window.wait_for_start(current["text"], lines)) if wait else None,
         )
         if window is not None and not window.closed:
             window.show_summary("Session summary", summary_lines(results, session.trial_mode))

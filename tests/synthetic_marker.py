@@ -36,13 +36,13 @@ def _rotation(axis: str, degrees: float) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class HandMotion:
-    """Hold, 40 mm along x, hold, 30 mm along y, hold, an occlusion, hold, a 30-degree roll, hold.
+    """Hold, 40 mm along -x, hold, 30 mm along y, hold, an occlusion, hold, a 30-degree roll, hold.
 
     At 20 mm/s and 30 deg/s, 300 mm in front of the camera, the marker tilted so its pose is
     unambiguous. Times in s; positions in the camera frame (x right, y down, z forward), mm.
     """
 
-    start_mm: tuple[float, float, float] = (-20.0, -10.0, 300.0)
+    start_mm: tuple[float, float, float] = (20.0, -10.0, 300.0)
     speed_mm_s: float = 20.0
     roll_speed_deg_s: float = 30.0
     hold_s: float = 1.0
@@ -90,7 +90,7 @@ class HandMotion:
         for kind, duration in self.segments:
             fraction = float(np.clip((t - start) / duration, 0.0, 1.0))
             if kind == "x":
-                position[0] += 40.0 * fraction
+                position[0] -= 40.0 * fraction
             elif kind == "y":
                 position[1] += 30.0 * fraction
             elif kind == "roll":

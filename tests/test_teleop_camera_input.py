@@ -124,7 +124,7 @@ def test_webcam_session_on_a_recorded_clip(clip, motion, tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
     assert "controller: recorded clip" in done.stdout and "ArUco DICT_4X4_50 id 0, side 30 mm" in done.stdout
-    assert "failed (input ended)" in done.stdout
+    assert "transfer 1: 1 -> 2 (manual): not done (the recording ended), M 70 mm" in done.stdout
     figures = _check_against_truth(log, motion, orientation=True)
     # Played at its own frame rate: the session lasted the clip's length, not its decoding time.
     ticks = [r for r in read_log(log) if r["type"] == "tick"]

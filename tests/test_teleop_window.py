@@ -50,12 +50,12 @@ def mode_colour(image: np.ndarray) -> str:
 class Program:
     """`mjx-peg teleop` running on the display, with its session log."""
 
-    def __init__(self, display: VirtualDisplay, folder: pathlib.Path, *args: str):
+    def __init__(self, display: VirtualDisplay, folder: pathlib.Path, *args: str, device: str = "keyboard"):
         self.display = display
         self.folder = folder
         self.log = folder / "session.jsonl"
         self.stdout = folder / "stdout.txt"
-        argv = [sys.executable, "-m", "mjx_peg.cli", "teleop", "--device", "keyboard", "--log", str(self.log), *args]
+        argv = [sys.executable, "-m", "mjx_peg.cli", "teleop", "--device", device, "--log", str(self.log), *args]
         self.launched = time.perf_counter()
         with self.stdout.open("w") as out:
             self.process = subprocess.Popen(argv, cwd=ROOT, env=display.env(), stdout=out, stderr=subprocess.STDOUT)
@@ -369,6 +369,46 @@ def test_a_window_closed_mid_trial_keeps_the_log_and_marks_the_trial_stopped(dis
     (metrics,) = trial_metrics(records)
     assert not metrics.success and metrics.M_mm > 5.0
     assert returncode == 1 and "failed (stopped)" in program.output()
+
+
+def test_a_recorded_clip_drives_the_window_from_its_first_frame_to_its_end(display, tmp_path):
+    """A webcam clip of a marker moved 40 mm and 30 mm: the window follows it, no Enter needed."""
+    from synthetic_marker import FPS, INTRINSICS, HandMotion, aruco_frame, write_clip
+
+    from teleop.devices.marker import MarkerConfig
+
+    motion = HandMotion(hold_s=0.5, occlusion_s=0.5)
+    rng = np.random.default_rng(5)
+    frames = [
+        aruco_frame(*motion.pose(t), rng, occluded=motion.occluded(t))
+        for t in np.arange(0.0, motion.duration_s, 1.0 / FPS)
+    ]
+    write_clip(tmp_path / "clip.mp4", frames)
+    INTRINSICS.to_json(tmp_path / "K.json")
+    MarkerConfig(marker_id=0).to_json(tmp_path / "controller.json")
+    program = Program(
+        display, tmp_path, "--mode", "manual", "--camera", str(tmp_path / "clip.mp4"),
+        "--intrinsics", str(tmp_path / "K.json"), "--controller", str(tmp_path / "controller.json"),
+        device="webcam",
+    )  # fmt: skip
+    try:
+        records = program.wait_for(lambda rs: any(r.get("type") == "trial_end" for r in rs), 90, "the clip's end")
+        program.shot("clip-summary")
+        display.close_window(program.window)
+        returncode = program.finish()
+    finally:
+        program.kill()
+    (end,) = [r for r in records if r.get("type") == "trial_end"]
+    assert end["reason"] == "input ended"
+    ticks = [r for r in records if r.get("type") == "tick"]
+    # The clip played from its first frame: the session lasted its length, and the tool followed
+    # the marker (20 mm and 15 mm at the 0.5 scaling).
+    assert abs(ticks[-1]["wall_s"] - ticks[0]["wall_s"] - motion.duration_s) < 1.0
+    tool = np.array([r["tool"]["position_mm"] for r in ticks])
+    np.testing.assert_allclose(np.abs(tool[-1, :2] - tool[0, :2]), [20.0, 15.0], atol=1.0)
+    assert returncode == 0, program.output()
+    assert "controller: recorded clip" in program.output()
+    assert program.shots["clip-summary"].astype(int)[300:500, 600:900].mean() < 60  # the summary panel
 
 
 def test_no_display_and_no_headless_is_one_line_exit_2(tmp_path):

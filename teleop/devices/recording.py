@@ -92,6 +92,8 @@ class _RecordedSource:
     """
 
     name = "recording"
+    recorded = True
+    """A recording drives the session: it starts with the device, without waiting for a person."""
 
     def __init__(self, clock: Callable[[], float], loop: bool, sleep: Callable[[float], None]):
         self.clock = clock

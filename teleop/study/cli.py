@@ -23,6 +23,8 @@ import pathlib
 import sys
 import time
 
+from teleop.cli import add_hardware_arguments, make_device, marker_config
+
 DEFAULT_CHECKPOINT = pathlib.Path("checkpoints/ddqn-gpu")
 """The trained policy the study uses unless `--checkpoint` names another."""
 DEFAULT_STUDY_DIR = pathlib.Path("runs/study")
@@ -81,12 +83,7 @@ def _run_parser() -> argparse.ArgumentParser:
     parser.add_argument("--key-speed", type=float, default=30.0, help="--device keyboard: tool speed (mm/s), coarse")
     parser.add_argument("--calibration", type=pathlib.Path, help="camera-to-scene calibration JSON (its rotation)")
     parser.add_argument("--position-only", action="store_true", help="ignore orientation (no IMU, colour marker)")
-    hardware = parser.add_argument_group("hardware (--device handheld|webcam)")
-    hardware.add_argument("--imu-port", help="the IMU's serial port, e.g. /dev/ttyUSB0")
-    hardware.add_argument("--pedal", help="the foot pedal's /dev/input/eventN (default: the clutch key)")
-    hardware.add_argument("--marker", choices=("color", "aruco"), default="color", help="handheld: the tip's marker")
-    hardware.add_argument("--camera", default="0", help="webcam: index or path")
-    hardware.add_argument("--intrinsics", help="webcam: camera intrinsics JSON")
+    add_hardware_arguments(parser)
     return parser
 
 
@@ -139,9 +136,8 @@ def run_main(argv: list[str]) -> int:
         from teleop.calibration import CameraToScene
 
         frame = tuple(float(v) for v in CameraToScene.from_json(args.calibration).rotation_wxyz)
-    position_only = args.position_only or (
-        args.device in ("handheld", "webcam") and args.marker == "color" and args.imu_port is None
-    )
+    hardware = args.device in ("handheld", "webcam")
+    position_only = args.position_only or (hardware and marker_config(args).kind == "color" and not args.imu_port)
     mapping = MappingConfig(scale=args.scale, controller_to_world_wxyz=frame, track_orientation=not position_only)
     env = policy.env_config if policy is not None else EnvConfig()
     if args.condition == "manual":
@@ -285,10 +281,8 @@ def _make_device(args, model, mapping, clock, condition):
             SceneGeometry.from_model(model), params, mapping, feedback=condition == "semi-feedback", clock=clock
         )
         return device, lambda: {"operator": {"params": dataclasses.asdict(params), "feedback": device.feedback}}
-    from teleop.cli import _make_device as make_teleop_device
-
     args.replay_log = None
-    return make_teleop_device(args, model, mapping, clock), None
+    return make_device(args, model, mapping, clock), None
 
 
 # ---------------------------------------------------------------------------------------
