@@ -403,6 +403,9 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--save-pairs", type=Path, help="also write the measured pairs (CSV)")
     live.add_argument("--samples", type=int, default=30, help="positions averaged per point")
     live.add_argument("--controller", type=Path, help="controller file naming the marker (instead of the flags)")
+    live.add_argument(
+        "--controller-out", type=Path, help="also write the marker the flags describe as a controller file"
+    )
     live.add_argument("--marker", choices=("color", "aruco"), default="color", help="handheld: the tip's marker")
     live.add_argument("--hsv-low", type=_triple, default=(40, 80, 60), help="handheld colour marker: h,s,v low")
     live.add_argument("--hsv-high", type=_triple, default=(85, 255, 255), help="handheld colour marker: h,s,v high")
@@ -416,19 +419,23 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _make_device(args) -> Device:
-    from teleop.devices.handheld import HandheldController
+def _marker(args):
+    """The marker the calibration tracks: the controller file's, or the one the flags describe."""
     from teleop.devices.marker import MarkerConfig
-    from teleop.devices.webcam import WebcamController
 
     if args.controller is not None:
-        marker = MarkerConfig.from_json(args.controller)
-    elif args.device == "handheld" and args.marker == "color":
-        marker = MarkerConfig(kind="color", hsv_low=args.hsv_low, hsv_high=args.hsv_high)
-    else:
-        marker = MarkerConfig(
-            marker_id=args.aruco_id, length_mm=args.marker_length_mm, tip_offset_mm=tuple(args.tip_offset_mm)
-        )
+        return MarkerConfig.from_json(args.controller)
+    if args.device == "handheld" and args.marker == "color":
+        return MarkerConfig(kind="color", hsv_low=args.hsv_low, hsv_high=args.hsv_high)
+    return MarkerConfig(
+        marker_id=args.aruco_id, length_mm=args.marker_length_mm, tip_offset_mm=tuple(args.tip_offset_mm)
+    )
+
+
+def _make_device(args, marker) -> Device:
+    from teleop.devices.handheld import HandheldController
+    from teleop.devices.webcam import WebcamController
+
     if args.device == "handheld":
         return HandheldController.open(marker)
     camera = int(args.camera) if args.camera.isdigit() else args.camera
@@ -482,8 +489,9 @@ def calibrate_main(
                 names, scene_mm = board_corner_points(args.layout)
             if len(scene_mm) < 3:
                 raise CalibrationError(f"at least 3 scene points are needed, got {len(scene_mm)}")
+            marker = _marker(args)
             own_device = device is None
-            device = device or _make_device(args)
+            device = device or _make_device(args, marker)
             try:
                 if own_device:
                     device.connect()
@@ -509,4 +517,7 @@ def calibrate_main(
         return 1
     calibration.to_json(args.out)
     print(f"{summary}; saved to {args.out}")
+    if args.controller_out is not None and args.device is not None:
+        marker.to_json(args.controller_out)
+        print(f"controller file: {args.controller_out} ({marker.describe()})")
     return 0

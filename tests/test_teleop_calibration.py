@@ -178,9 +178,13 @@ def test_calibrate_command_with_a_live_device(tmp_path, capsys):
 
     out, pairs = tmp_path / "calibration.json", tmp_path / "pairs.csv"
     argv = ["--device", "handheld", "--out", str(out), "--save-pairs", str(pairs), "--samples", "10"]
+    argv += ["--marker", "aruco", "--marker-length-mm", "25", "--controller-out", str(tmp_path / "controller.json")]
     assert calibrate_main(argv, device=hand, prompt=prompt) == 0
     assert len(prompts) == 4 and names[0] in prompts[0]
     calibration = CameraToScene.from_json(out)
     assert calibration.rms_mm < 0.5
     assert _workspace_error_mm(calibration) < 1.0
     assert load_point_pairs(pairs)[0].shape == (4, 3)
+    from teleop.devices.marker import MarkerConfig
+
+    assert MarkerConfig.from_json(tmp_path / "controller.json") == MarkerConfig(length_mm=25.0)  # the marker it used
