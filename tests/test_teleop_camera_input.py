@@ -376,3 +376,18 @@ def test_a_lost_camera_is_named_as_such_not_as_a_lost_marker(marker_frames):
     assert sample.fault == "camera lost: camera 0 failed: USB cable unplugged"
     assert sample_fault(AutonomyConfig(), sample, sample.timestamp_s) == sample.fault
     assert controller.faults() == [sample.fault]
+
+
+def test_the_shipped_demo_clip_and_controller_file_fit_together():
+    """The README's no-camera command: its clip opens at its intrinsics, and the marker in it is found."""
+    root = os.path.join(os.path.dirname(__file__), "..", "docs", "marker")
+    marker = MarkerConfig.from_json(os.path.join(root, "controller.json"))
+    intrinsics = CameraIntrinsics.from_json(os.path.join(root, "demo-intrinsics.json"))
+    clip = VideoClip(os.path.join(root, "demo.mp4"), intrinsics)
+    clip.open()
+    try:
+        assert clip.fps == pytest.approx(30.0) and clip.frame_count == 300
+        frame = clip.read(timeout_s=1.0)
+        assert marker.pose_tracker().locate(frame.color, intrinsics) is not None
+    finally:
+        clip.close()

@@ -208,7 +208,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--id", type=int, default=0, help="the marker's id")
     parser.add_argument("--length-mm", type=float, default=30.0, help="the black square's side, mm")
     parser.add_argument(
-        "--tip-offset-mm", type=float, nargs=3, default=(0.0, 0.0, 0.0), help="the tip in the marker's frame, mm"
+        "--tip-offset-mm",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("X", "Y", "Z"),
+        help="the tip in the marker's frame, mm",
     )
     return parser
 

@@ -47,7 +47,12 @@ class VideoCaptureCamera:
 
     def open(self) -> None:
         """Opens the camera at the intrinsics' resolution; DeviceError if it cannot, or delivers another size."""
-        capture = cv2.VideoCapture(self.camera)
+        level = cv2.utils.logging.getLogLevel()
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)  # our message says it, once
+        try:
+            capture = cv2.VideoCapture(self.camera)
+        finally:
+            cv2.utils.logging.setLogLevel(level)
         if not capture.isOpened():
             capture.release()
             raise DeviceError(f"{self.name} could not be opened")
