@@ -81,6 +81,20 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, ValueError, FileNotFoundError) as error:
         print(f"mjx-peg {name}: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # a path that cannot be created, read or written
+        print(f"mjx-peg {name}: {_os_error_line(error)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as interrupt:  # Ctrl+C: one line (training saved a checkpoint first)
+        print(f"mjx-peg {name}: {interrupt or 'interrupted'}", file=sys.stderr)
+        return 130
+
+
+def _os_error_line(error: OSError) -> str:
+    """An OSError as one line naming the path: "cannot write runs/x: Permission denied"."""
+    if error.filename is None:
+        return str(error)
+    target = f"{error.filename} -> {error.filename2}" if error.filename2 else str(error.filename)
+    return f"{target}: {error.strerror or error}"
 
 
 if __name__ == "__main__":

@@ -227,7 +227,11 @@ def run_main(argv: list[str]) -> int:
     simulated = args.device in ("scripted", "replay")
     clock = SimulatedClock() if simulated else time.monotonic
     device = make_device(args, model, mapping, clock)
-    log_path = args.log or pathlib.Path("runs/teleop") / time.strftime("%Y%m%d-%H%M%S.jsonl")
+    from teleop.session_log import default_log_path
+
+    if args.log is not None and args.replay_log is not None and args.log.resolve() == args.replay_log.resolve():
+        raise _usage_error(f"--log {args.log}: is the log being replayed; choose another")
+    log_path = args.log or default_log_path()
     hooks, recorder = [], None
     if args.record is not None:
         from teleop.video import VideoRecorder
@@ -238,7 +242,6 @@ def run_main(argv: list[str]) -> int:
             raise _usage_error(str(error)) from None
         hooks.append(recorder)
     observers = [device.observe] if hasattr(device, "observe") else []
-    existed = log_path.exists()
 
     def connect(session) -> None:
         """Connects the device once the session and the window are ready (a recording starts playing)."""
@@ -246,8 +249,7 @@ def run_main(argv: list[str]) -> int:
             device.connect()
         except DeviceError as error:
             session.close()
-            if not existed:
-                log_path.unlink(missing_ok=True)  # a header and no trial: nothing to keep
+            log_path.unlink(missing_ok=True)  # this session's own new log: a header and no trial
             raise _usage_error(str(error)) from None
         if hardware:
             _print_controller(device, marker, args)

@@ -755,7 +755,7 @@ class Session:
         )
         events = [*self._pending_events, *events]
         self._pending_events = []
-        finished = self.device.finished
+        finished = getattr(self.device, "finished", None)  # a recording played out (Device.finished)
         if finished:
             events.append(f"input ended: {finished}")
         mode = state.mode

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import pathlib
 import time
 from collections.abc import Iterable, Sequence
@@ -49,12 +50,21 @@ def _plain(value):
 
 
 class SessionLog:
-    """Appends records to a JSONL file, flushing at least every `flush_s` (session or wall) seconds."""
+    """Writes records to a new JSONL file, flushing at least every `flush_s` (session or wall) seconds.
+
+    The file is created exclusively: an existing file (another session's log, the log being
+    replayed) is never overwritten; FileExistsError names it.
+    """
 
     def __init__(self, path: str | pathlib.Path, flush_s: float = 1.0):
         self.path = pathlib.Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("w", encoding="utf-8")
+        try:
+            self._file = self.path.open("x", encoding="utf-8")
+        except FileExistsError:
+            raise FileExistsError(
+                f"session log {self.path} already exists; choose another --log (nothing was overwritten)"
+            ) from None
         self._flush_s = flush_s
         self._last_flush_wall = time.monotonic()
         self._last_flush_t: float | None = None
@@ -120,6 +130,12 @@ def read_log(path: str | pathlib.Path) -> list[dict]:
 # ---------------------------------------------------------------------------------------
 # Metrics
 # ---------------------------------------------------------------------------------------
+def default_log_path(folder: str | pathlib.Path = "runs/teleop") -> pathlib.Path:
+    """A new session log's name in `folder`: the start time and this process's id, unique among
+    sessions started at once (`SessionLog` creates it exclusively)."""
+    return pathlib.Path(folder) / f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.jsonl"
+
+
 def controller_positions(records: Iterable[dict]) -> list[np.ndarray]:
     """The controller positions (mm) of the tick records, in order, skipping ticks without one."""
     positions = []

@@ -68,9 +68,14 @@ def train_main(argv: list[str]) -> int:
         prog="mjx-peg train",
         description="Train a Double DQN policy. Presets: " + ", ".join(PRESETS),
     )
+    from train.run_dir import RunDirInUseError
+
+    configured = any(a.startswith(("--config", "--preset")) for a in argv)
+    if command.resume and configured:
+        _check_resume_config(command.config, command.run_dir)
     try:
         result = run_training(command.config, command.run_dir, resume=command.resume, random_baseline=True)
-    except (FileExistsError, FileNotFoundError) as error:
+    except (FileExistsError, FileNotFoundError, RunDirInUseError, MemoryError) as error:
         raise UsageError(str(error)) from None
     except TrainingError as error:
         print(f"mjx-peg train: {error}", file=sys.stderr)
@@ -85,6 +90,40 @@ def train_main(argv: list[str]) -> int:
         print(f"greedy policy success rate: {result.final_eval['success_rate']:.1%}")
     print(f"policy: {result.run_dir / 'policy'}")
     return 0
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _check_resume_config(config: TrainConfig, run_dir: str) -> None:
+    """--resume with --preset/--config.*: they must agree with the run's config.json, or the run is refused."""
+    import json
+    import pathlib
+
+    from mjx_peg.cli import UsageError
+    from train.checkpoint import CONFIG_FILE, config_to_dict
+
+    path = pathlib.Path(run_dir) / CONFIG_FILE
+    try:
+        saved = _flat(json.loads(path.read_text()))
+    except (OSError, ValueError):
+        return  # run_training names a missing or unreadable config
+    asked = _flat(json.loads(json.dumps(config_to_dict(config))))
+    differ = sorted(key for key in asked if key in saved and saved[key] != asked[key])
+    if differ:
+        shown = ", ".join(f"{key} ({saved[key]!r} in the run, {asked[key]!r} asked)" for key in differ[:4])
+        more = f" and {len(differ) - 4} more" if len(differ) > 4 else ""
+        raise UsageError(
+            f"--resume continues the run with its own {path}; the options change {shown}{more}. "
+            "Drop them to resume, or start a new --run-dir"
+        )
 
 
 def eval_main(argv: list[str]) -> int:

@@ -19,11 +19,16 @@ from train.checkpoint import CONFIG_FILE, RunCheckpoints, config_to_dict, write_
 from train.config import TrainConfig
 from train.logs import RunLog
 from train.loop import Trainer, random_policy_success
+from train.run_dir import RunLock, check_memory, set_aside_incomplete_run
 from train.run_evaluations import RunEvaluations
 
 
 class TrainingError(RuntimeError):
     """Training stopped on a numerical problem; the last good checkpoint is kept."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl+C (SIGINT) stopped the run; the message says which checkpoint holds its state."""
 
 
 @dataclasses.dataclass
@@ -42,16 +47,40 @@ class RunResult:
     """Evaluations that fell due while their program compiled, and ran later (`RunEvaluations`)."""
 
 
+def _has_complete_checkpoint(run_dir: pathlib.Path) -> bool:
+    if not (run_dir / "checkpoints").is_dir():
+        return False
+    with RunCheckpoints(run_dir, 1) as checkpoints:
+        return checkpoints.latest_epoch() is not None
+
+
 def _prepare_run_dir(run_dir: pathlib.Path, config: TrainConfig, resume: bool) -> TrainConfig:
+    """The run's config: its own config.json on resume, else `config`, written to a fresh folder.
+
+    A folder that holds a run with a complete checkpoint is refused for a fresh run (it would
+    mix two runs' logs); one whose run never completed a checkpoint cannot be resumed, so a
+    fresh run moves its files into `previous-<time>/` and starts there.
+    """
     config_path = run_dir / CONFIG_FILE
     if resume:
         if not config_path.is_file():
             raise FileNotFoundError(f"run dir {run_dir}: nothing to resume (no {CONFIG_FILE})")
+        if not _has_complete_checkpoint(run_dir):
+            raise FileNotFoundError(
+                f"run dir {run_dir}: no complete checkpoint to resume from; run without --resume to "
+                "start afresh there (its files are kept in a previous-<time>/ folder)"
+            )
         from train.checkpoint import train_config_from_dict
 
-        return train_config_from_dict(json.loads(config_path.read_text()))
+        try:
+            return train_config_from_dict(json.loads(config_path.read_text()))
+        except (ValueError, TypeError, KeyError) as error:
+            raise ValueError(f"{config_path}: {error}") from None
     if config_path.exists() or (run_dir / "checkpoints").exists():
-        raise FileExistsError(f"run dir {run_dir} already holds a run: pass --resume, or choose another --run-dir")
+        if _has_complete_checkpoint(run_dir):
+            raise FileExistsError(f"run dir {run_dir} already holds a run: pass --resume, or choose another --run-dir")
+        moved = set_aside_incomplete_run(run_dir)
+        print(f"mjx-peg train: {run_dir} held a run with no complete checkpoint; its files are now in {moved}")
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(config_path, config_to_dict(config))
     return config
@@ -83,8 +112,17 @@ def run_training(
             "from one process. Under jax.distributed, drive train.loop.Trainer directly (tests/test_distributed.py)"
         )
     run_dir = pathlib.Path(run_dir)
+    if resume and not (run_dir / CONFIG_FILE).is_file():
+        raise FileNotFoundError(f"run dir {run_dir}: nothing to resume (no {CONFIG_FILE})")
+    with RunLock(run_dir):  # one writer per folder, for the whole run
+        return _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, started)
+
+
+def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, started) -> RunResult:
     config = _prepare_run_dir(run_dir, config, resume)
     trainer = Trainer(config)
+    replay_bytes = trainer.replay.capacity * trainer.replay.bytes_per_transition()
+    memory = check_memory(replay_bytes, trainer.mesh.devices.ravel()[0])  # MemoryError before allocating
     with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints:  # waits for the last save
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
@@ -97,7 +135,7 @@ def run_training(
         print(
             f"mjx-peg train: {config.num_envs} envs on {len(trainer.mesh.devices.ravel())} {jax.default_backend()} "
             f"device(s); replay {trainer.replay.capacity} transitions x {trainer.replay.bytes_per_transition()} B "
-            f"= {trainer.replay.capacity * trainer.replay.bytes_per_transition() / 2**20:.1f} MiB; "
+            f"= {replay_bytes / 2**20:.1f} MiB ({memory}); "
             f"{config.num_epochs} epochs of {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
             "gradient steps",
             flush=True,
@@ -110,7 +148,6 @@ def run_training(
         )
         last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
         epoch = int(state.epoch)
-        recent_success: list[int] = []
         with Progress(
             TextColumn("[bold]train"),
             BarColumn(),
@@ -127,30 +164,12 @@ def run_training(
                 bar.console.print(line, highlight=False)
 
             evaluations = RunEvaluations(trainer, run_dir, log, started, report)
-            while epoch < last_epoch:
-                tick = time.perf_counter()
-                first_env_step = int(state.env_steps)
-                state, epoch_log = trainer.epoch(state)
-                epoch_log = trainer.to_host(epoch_log)
-                epoch = int(state.epoch)
-                loss = float(epoch_log.loss)
-                if bool(epoch_log.learning) and not math.isfinite(loss):
-                    evaluations.run_ready(block=True)  # those that waited hold good params: export them
-                    raise TrainingError(
-                        f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
-                        f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
-                    )
-                rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
-                recent_success = (recent_success + [r[6] for r in rows])[-200:]
-                rate = config.steps_per_epoch / (time.perf_counter() - tick)
-                evaluations.run_ready()  # those that waited for their program, once it is compiled
-                if epoch % config.eval_every == 0 or epoch == last_epoch:
-                    evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch)
-                if evaluations.reached_target:
-                    last_epoch = epoch  # stop here
-                if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
-                    checkpoints.save(epoch, state)
-                bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
+            at = {"state": state, "epoch": epoch}
+            try:
+                last_epoch = _epochs(trainer, at, last_epoch, config, log, checkpoints, evaluations, bar, task)
+            except KeyboardInterrupt:
+                raise _interrupted(checkpoints, log, at["epoch"], at["state"]) from None
+            state, epoch = at["state"], at["epoch"]
             evaluations.run_ready(block=True)
         if checkpoints.latest_epoch() != epoch:
             checkpoints.save(epoch, state)
@@ -170,3 +189,53 @@ def run_training(
         compile_seconds,
         evaluations.deferred,
     )
+
+
+def _interrupted(checkpoints, log, epoch: int, state) -> TrainingInterrupted:
+    """Ctrl+C: the last finished epoch's state saved (unless the interrupted epoch consumed it)."""
+    saved = checkpoints.latest_epoch()
+    if saved != epoch:
+        try:
+            checkpoints.save(epoch, state)
+            saved = checkpoints.latest_epoch()
+        except (RuntimeError, ValueError):  # the epoch in flight took its buffers (donated)
+            pass
+    log.close()
+    where = f"the checkpoint of epoch {saved}" if saved is not None else "no checkpoint yet"
+    return TrainingInterrupted(f"interrupted at epoch {epoch}; {where} in {checkpoints.directory}; --resume goes on")
+
+
+def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations, bar, task) -> int:
+    """The epoch loop, from `at["state"]` to `last_epoch`; returns the last epoch (an early stop's).
+
+    `at` holds the last finished epoch's state and number at every moment, so that an
+    interrupt (KeyboardInterrupt) leaves them for `_interrupted`.
+    """
+    recent_success: list[int] = []
+    while at["epoch"] < last_epoch:
+        tick = time.perf_counter()
+        state = at["state"]
+        first_env_step = int(state.env_steps)
+        state, epoch_log = trainer.epoch(state)
+        epoch_log = trainer.to_host(epoch_log)
+        epoch = int(state.epoch)
+        at.update(state=state, epoch=epoch)
+        loss = float(epoch_log.loss)
+        if bool(epoch_log.learning) and not math.isfinite(loss):
+            evaluations.run_ready(block=True)  # those that waited hold good params: export them
+            raise TrainingError(
+                f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
+                f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
+            )
+        rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
+        recent_success = (recent_success + [r[6] for r in rows])[-200:]
+        rate = config.steps_per_epoch / (time.perf_counter() - tick)
+        evaluations.run_ready()  # those that waited for their program, once it is compiled
+        if epoch % config.eval_every == 0 or epoch == last_epoch:
+            evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch)
+        if evaluations.reached_target:
+            last_epoch = epoch  # stop here
+        if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
+            checkpoints.save(epoch, state)
+        bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
+    return last_epoch
