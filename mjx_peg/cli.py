@@ -78,10 +78,10 @@ def main(argv: list[str] | None = None) -> int:
 
             enable_from_environment(default_on=name != "bench")
         return int(function(rest) or 0)
-    except (UsageError, ValueError, FileNotFoundError) as error:
+    except (UsageError, ValueError) as error:
         print(f"mjx-peg {name}: {error}", file=sys.stderr)
         return 2
-    except OSError as error:  # a path that cannot be created, read or written
+    except OSError as error:  # a path that is missing or cannot be created, read or written
         print(f"mjx-peg {name}: {_os_error_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as interrupt:  # Ctrl+C: one line (training saved a checkpoint first)

@@ -9,6 +9,8 @@ import dataclasses
 import json
 import math
 import pathlib
+import signal
+import threading
 import time
 
 import jax
@@ -54,17 +56,14 @@ def _has_complete_checkpoint(run_dir: pathlib.Path) -> bool:
         return checkpoints.latest_epoch() is not None
 
 
-def _prepare_run_dir(run_dir: pathlib.Path, config: TrainConfig, resume: bool) -> TrainConfig:
-    """The run's config: its own config.json on resume, else `config`, written to a fresh folder.
+def _run_config(run_dir: pathlib.Path, config: TrainConfig, resume: bool) -> TrainConfig:
+    """The run's config: its own config.json on resume, else `config` (nothing is written yet).
 
     A folder that holds a run with a complete checkpoint is refused for a fresh run (it would
-    mix two runs' logs); one whose run never completed a checkpoint cannot be resumed, so a
-    fresh run moves its files into `previous-<time>/` and starts there.
+    mix two runs' logs); one whose run never completed a checkpoint cannot be resumed.
     """
     config_path = run_dir / CONFIG_FILE
     if resume:
-        if not config_path.is_file():
-            raise FileNotFoundError(f"run dir {run_dir}: nothing to resume (no {CONFIG_FILE})")
         if not _has_complete_checkpoint(run_dir):
             raise FileNotFoundError(
                 f"run dir {run_dir}: no complete checkpoint to resume from; run without --resume to "
@@ -76,14 +75,19 @@ def _prepare_run_dir(run_dir: pathlib.Path, config: TrainConfig, resume: bool) -
             return train_config_from_dict(json.loads(config_path.read_text()))
         except (ValueError, TypeError, KeyError) as error:
             raise ValueError(f"{config_path}: {error}") from None
+    if (config_path.exists() or (run_dir / "checkpoints").exists()) and _has_complete_checkpoint(run_dir):
+        raise FileExistsError(f"run dir {run_dir} already holds a run: pass --resume, or choose another --run-dir")
+    return config
+
+
+def _start_fresh(run_dir: pathlib.Path, config: TrainConfig) -> None:
+    """Writes a fresh run's config.json; an earlier run's files that cannot be resumed go to previous-<time>/."""
+    config_path = run_dir / CONFIG_FILE
     if config_path.exists() or (run_dir / "checkpoints").exists():
-        if _has_complete_checkpoint(run_dir):
-            raise FileExistsError(f"run dir {run_dir} already holds a run: pass --resume, or choose another --run-dir")
         moved = set_aside_incomplete_run(run_dir)
         print(f"mjx-peg train: {run_dir} held a run with no complete checkpoint; its files are now in {moved}")
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(config_path, config_to_dict(config))
-    return config
 
 
 def run_training(
@@ -119,10 +123,12 @@ def run_training(
 
 
 def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, started) -> RunResult:
-    config = _prepare_run_dir(run_dir, config, resume)
+    config = _run_config(run_dir, config, resume)
     trainer = Trainer(config)
     replay_bytes = trainer.replay.capacity * trainer.replay.bytes_per_transition()
     memory = check_memory(replay_bytes, trainer.mesh.devices.ravel()[0])  # MemoryError before allocating
+    if not resume:
+        _start_fresh(run_dir, config)
     with RunCheckpoints(run_dir, config.keep_checkpoints) as checkpoints:  # waits for the last save
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
@@ -166,7 +172,10 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
             evaluations = RunEvaluations(trainer, run_dir, log, started, report)
             at = {"state": state, "epoch": epoch}
             try:
-                last_epoch = _epochs(trainer, at, last_epoch, config, log, checkpoints, evaluations, bar, task)
+                with _StopOnInterrupt() as stop:
+                    last_epoch = _epochs(
+                        trainer, at, last_epoch, config, log, checkpoints, evaluations, bar, task, stop
+                    )
             except KeyboardInterrupt:
                 raise _interrupted(checkpoints, log, at["epoch"], at["state"]) from None
             state, epoch = at["state"], at["epoch"]
@@ -198,21 +207,47 @@ def _interrupted(checkpoints, log, epoch: int, state) -> TrainingInterrupted:
         try:
             checkpoints.save(epoch, state)
             saved = checkpoints.latest_epoch()
-        except (RuntimeError, ValueError):  # the epoch in flight took its buffers (donated)
+        except (RuntimeError, ValueError):  # a second Ctrl+C mid-epoch: its buffers were donated
             pass
     log.close()
     where = f"the checkpoint of epoch {saved}" if saved is not None else "no checkpoint yet"
     return TrainingInterrupted(f"interrupted at epoch {epoch}; {where} in {checkpoints.directory}; --resume goes on")
 
 
-def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations, bar, task) -> int:
+class _StopOnInterrupt:
+    """While active (in the main thread), Ctrl+C asks the epoch loop to stop after the epoch in
+    flight, whose state is then whole; a second Ctrl+C interrupts at once."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> _StopOnInterrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations, bar, task, stop) -> int:
     """The epoch loop, from `at["state"]` to `last_epoch`; returns the last epoch (an early stop's).
 
     `at` holds the last finished epoch's state and number at every moment, so that an
-    interrupt (KeyboardInterrupt) leaves them for `_interrupted`.
+    interrupt leaves them for `_interrupted`; a Ctrl+C (`stop.requested`) ends the loop after
+    the epoch in flight, as a KeyboardInterrupt.
     """
     recent_success: list[int] = []
     while at["epoch"] < last_epoch:
+        if stop.requested:
+            raise KeyboardInterrupt
         tick = time.perf_counter()
         state = at["state"]
         first_env_step = int(state.env_steps)

@@ -1,0 +1,159 @@
+"""Fault injection: two writers, interrupts, dead ends and bad paths, each as a user meets it.
+
+Each test reproduces a way a careless or unlucky user broke a run or a session, on a small
+scale, and asserts what they now get: one line naming the problem and the right exit status,
+and nothing already saved lost.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mjx_peg.cli import main
+from teleop.session_log import SessionLog, default_log_path
+from train.run_dir import RunLock, check_memory, set_aside_incomplete_run
+
+
+def _one_error_line(capsys, prefix: str) -> str:
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith(prefix), err
+    return err[0]
+
+
+def _train(*argv: str) -> subprocess.Popen:
+    command = [sys.executable, "-m", "mjx_peg.cli", "train", "--preset", "tiny", *argv]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+
+
+# ---------------------------------------------------------------------------------------
+# Two writers
+# ---------------------------------------------------------------------------------------
+def test_a_second_training_process_on_a_run_folder_is_refused_naming_the_first(tmp_path, capsys):
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from train.run_dir import RunLock; lock = RunLock(sys.argv[1]); "
+         "lock.acquire(); print('held', flush=True); time.sleep(60)", str(tmp_path / "run")],
+        stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert main(["train", "--preset", "tiny", "--run-dir", str(tmp_path / "run")]) == 2
+        line = _one_error_line(capsys, "mjx-peg train: run dir")
+        assert f"in use by process {holder.pid}" in line
+    finally:
+        holder.kill()  # kill -9: the kernel drops the lock with the process
+        holder.wait()
+    with RunLock(tmp_path / "run"):  # free again, no stale lock to clear by hand
+        assert (tmp_path / "run" / ".lock").read_text().strip() == str(os.getpid())
+
+
+def test_session_logs_are_never_overwritten(tmp_path, capsys):
+    log = tmp_path / "session.jsonl"
+    log.write_text('{"type": "header"}\n')
+    with pytest.raises(FileExistsError, match=r"session log .*session.jsonl already exists"):
+        SessionLog(log)
+    assert log.read_text() == '{"type": "header"}\n'
+    argv = ["teleop", "--device", "scripted", "--mode", "manual", "--headless"]
+    assert main([*argv, "--log", str(log)]) == 2
+    assert "already exists; choose another --log" in _one_error_line(capsys, "mjx-peg teleop:")
+    assert main([*argv, "--device", "replay", "--replay-log", str(log), "--log", str(log)]) == 2
+    assert "is the log being replayed" in _one_error_line(capsys, "mjx-peg teleop:")
+    assert log.read_text() == '{"type": "header"}\n'
+    # Two sessions started in the same second by two processes get two logs.
+    names = subprocess.run(
+        [sys.executable, "-c", "from teleop.session_log import default_log_path; print(default_log_path('x'))"],
+        capture_output=True, text=True, check=True, env=os.environ.copy(),
+    ).stdout.strip()  # fmt: skip
+    assert names != str(default_log_path("x"))
+
+
+# ---------------------------------------------------------------------------------------
+# Dead ends and interrupts
+# ---------------------------------------------------------------------------------------
+def test_a_folder_without_a_complete_checkpoint_takes_a_fresh_run_and_keeps_the_old_files(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")  # a run killed before its first checkpoint completed
+    (run / "episodes.csv").write_text("epoch,episode\n1,0\n")
+    (run / "checkpoints").mkdir()
+    assert main(["train", "--preset", "tiny", "--run-dir", str(run), "--resume"]) == 2
+    assert "no complete checkpoint to resume from; run without --resume" in _one_error_line(capsys, "mjx-peg")
+    previous = set_aside_incomplete_run(run)  # what a fresh run does first
+    assert previous.name.startswith("previous-") and (previous / "episodes.csv").read_text() == "epoch,episode\n1,0\n"
+    assert sorted(p.name for p in run.iterdir() if p.name != ".lock") == [previous.name]
+
+
+def test_ctrl_c_in_training_saves_a_checkpoint_and_resume_goes_on(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()  # a run killed before its first checkpoint: the fresh run starts here anyway
+    (run / "config.json").write_text("{}")
+    (run / "checkpoints").mkdir()
+    process = _train("--run-dir", str(run), "--config.total-env-steps", "100000", "--config.checkpoint-every", "1000")
+    deadline = time.monotonic() + 300
+    episodes = run / "episodes.csv"
+    while time.monotonic() < deadline and process.poll() is None:
+        if episodes.exists() and len(episodes.read_text().splitlines()) > 3:
+            break  # the epoch loop is running
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, out + err
+    assert "held a run with no complete checkpoint; its files are now in" in out
+    (previous,) = run.glob("previous-*")
+    assert (previous / "config.json").read_text() == "{}"
+    lines = [line for line in err.splitlines() if line.startswith("mjx-peg train:")]
+    assert len(lines) == 1 and "interrupted at epoch" in lines[0] and "--resume goes on" in lines[0], err
+    assert "Traceback" not in err
+    epoch = int(lines[0].split("interrupted at epoch ")[1].split(";")[0])
+    assert f"the checkpoint of epoch {epoch}" in lines[0]
+    from train.checkpoint import train_config_from_dict
+    from train.run import run_training
+
+    config = train_config_from_dict(json.loads((run / "config.json").read_text()))
+    resumed = run_training(config, run, resume=True, progress=False, stop_after_epochs=epoch + 2)
+    assert resumed.epochs == epoch + 2  # it went on from the interrupted epoch
+    # --resume with an option that changes the run's config is refused, naming the field.
+    done = subprocess.run(
+        [sys.executable, "-m", "mjx_peg.cli", "train", "--run-dir", str(run), "--resume", "--preset", "tiny",
+         "--config.learning-rate", "0.1"],
+        capture_output=True, text=True, env=os.environ.copy(),
+    )  # fmt: skip
+    assert done.returncode == 2 and "learning_rate (0.0003 in the run, 0.1 asked)" in done.stderr, done.stderr
+    assert json.loads((run / "config.json").read_text())["learning_rate"] == 0.0003
+
+
+# ---------------------------------------------------------------------------------------
+# Bad paths and sizes
+# ---------------------------------------------------------------------------------------
+def test_a_replay_larger_than_memory_is_refused_before_allocating(tmp_path, capsys):
+    import jax
+
+    with pytest.raises(MemoryError, match=r"buffer_size: the replay needs 931.32 GiB"):
+        check_memory(10**12, jax.devices()[0])
+    assert "GiB" in check_memory(10**6, jax.devices()[0])
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--run-dir", str(run), "--config.buffer-size", "2000000000"]) == 2
+    assert "lower --config.buffer-size" in _one_error_line(capsys, "mjx-peg train: buffer_size: the replay needs")
+    assert not (run / "config.json").exists()  # nothing written for a run that cannot start
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train", "--preset", "tiny", "--run-dir", "{file}/run"],  # a file where a folder is needed
+        ["teleop", "--device", "scripted", "--mode", "manual", "--headless", "--log", "{file}/log.jsonl"],
+        ["teleop", "--device", "scripted", "--mode", "manual", "--headless", "--log", "{tmp}"],  # a folder
+    ],
+)
+def test_paths_that_cannot_be_written_are_one_line_naming_them(argv, tmp_path, capsys):
+    (tmp_path / "a-file").write_text("")
+    argv = [a.replace("{file}", str(tmp_path / "a-file")).replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(argv) == 2
+    line = _one_error_line(capsys, f"mjx-peg {argv[0]}:")
+    assert str(tmp_path) in line
