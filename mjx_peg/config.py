@@ -3,13 +3,47 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from mjx_peg.dimensions import LAYOUTS
 
 
-def _require(condition: bool, field: str, message: str) -> None:
+def require(condition: bool, field: str, message: str) -> None:
+    """A config check: ValueError "FIELD: MESSAGE" unless `condition`."""
     if not condition:
         raise ValueError(f"{field}: {message}")
+
+
+_require = require
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def check_field_types(instance) -> None:
+    """Every bool, int and float field of a config dataclass holds a value of its type.
+
+    Ints are whole numbers (not bools, not 2.5), floats are finite numbers (NaN and infinity
+    are refused), `X | None` fields may also be None. A JSON file or a Python caller can
+    otherwise pass what the command line's parser would not, and it would surface later as
+    wrong behaviour. Runs before the fields' own checks, so those may assume the types.
+    """
+    for field in dataclasses.fields(instance):
+        kind, value = str(field.type), getattr(instance, field.name)
+        optional = kind.endswith(" | None")
+        kind = kind.removesuffix(" | None")
+        if optional and value is None:
+            continue
+        if kind == "bool":
+            require(isinstance(value, bool), field.name, f"must be true or false, got {value!r}")
+        elif kind == "int":
+            require(
+                _is_number(value) and float(value).is_integer(), field.name, f"must be a whole number, got {value!r}"
+            )
+            object.__setattr__(instance, field.name, int(value))
+        elif kind == "float":
+            require(_is_number(value) and math.isfinite(value), field.name, f"must be a finite number, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,6 +66,7 @@ class RenderConfig:
     """Number of most recent frames stacked into one observation."""
 
     def __post_init__(self):
+        check_field_types(self)
         _require(self.frame_width > 0, "frame_width", "must be positive")
         _require(self.frame_height > 0, "frame_height", "must be positive")
         _require(len(self.roi) == 4, "roi", "must be (x, y, width, height)")
@@ -80,6 +115,7 @@ class EnvConfig:
     """The observation pipeline."""
 
     def __post_init__(self):
+        check_field_types(self)
         _require(self.layout in LAYOUTS, "layout", f"unknown layout {self.layout!r}; choose one of {sorted(LAYOUTS)}")
         _require(len(self.start_positions) > 0, "start_positions", "must name at least one position")
         _require(

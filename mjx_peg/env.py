@@ -99,7 +99,16 @@ class PegTransferEnv:
             self.mj_model.geom_contype[:] = 0
             self.mj_model.geom_conaffinity[:] = 0
         device = jax.local_devices()[0]  # MJX would pick jax.devices()[0], which may be another process's
-        self.mjx_model = mjx.put_model(self.mj_model, impl="jax", device=device)
+        try:
+            self.mjx_model = mjx.put_model(self.mj_model, impl="jax", device=device)
+        except NotImplementedError as error:
+            if not config.contacts:
+                raise
+            raise ValueError(
+                f"env.contacts: MJX cannot collide this scene's geoms ({error}); the MJX training env runs "
+                "without contacts. MuJoCo (C) simulates them: mjx_peg.mujoco_env, the teleop runtime, "
+                "python3 -m train.sim_to_sim"
+            ) from None
         self.renderer = Renderer(self.mj_model, config.render)
         m = self.mj_model
 

@@ -7,6 +7,7 @@ and nothing already saved lost.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -157,3 +158,66 @@ def test_paths_that_cannot_be_written_are_one_line_naming_them(argv, tmp_path, c
     assert main(argv) == 2
     line = _one_error_line(capsys, f"mjx-peg {argv[0]}:")
     assert str(tmp_path) in line
+
+
+def test_a_kill_after_a_checkpoint_loses_no_evaluation_due_before_it(tmp_path):
+    """The first evaluation falls due while its program still compiles; kill -9 at the first checkpoint."""
+    run = tmp_path / "run"
+    process = _train(
+        "--run-dir", str(run), "--config.total-env-steps", "100000", "--config.eval-every", "2",
+        "--config.checkpoint-every", "4",
+    )  # fmt: skip
+    deadline = time.monotonic() + 300
+    checkpoints = run / "checkpoints"
+    while time.monotonic() < deadline and process.poll() is None:
+        if checkpoints.is_dir() and any(p.name.isdigit() for p in checkpoints.iterdir()):
+            break  # orbax renames a checkpoint into place once it is complete
+        time.sleep(0.05)
+    process.kill()
+    process.communicate()
+    saved = [int(p.name) for p in checkpoints.iterdir() if p.name.isdigit()]
+    assert saved, "no checkpoint was written"
+    evaluated = [json.loads(line)["epoch"] for line in (run / "eval.jsonl").read_text().splitlines()]
+    assert set(range(2, max(saved) + 1, 2)) <= set(evaluated), (saved, evaluated)
+
+
+def test_contacts_in_the_mjx_env_are_one_line_not_a_traceback(capsys):
+    from mjx_peg.config import EnvConfig
+    from mjx_peg.env import PegTransferEnv
+
+    with pytest.raises(ValueError, match=r"^env.contacts: MJX cannot collide this scene's geoms"):
+        PegTransferEnv(EnvConfig(contacts=True))
+
+
+# ---------------------------------------------------------------------------------------
+# Bad values for every config field
+# ---------------------------------------------------------------------------------------
+def _config_fields():
+    from mjx_peg.config import EnvConfig, RenderConfig
+    from train.config import NetworkConfig, TrainConfig
+
+    for cls in (RenderConfig, EnvConfig, NetworkConfig, TrainConfig):
+        for field in dataclasses.fields(cls):
+            kind = str(field.type).removesuffix(" | None")
+            if kind in ("bool", "int", "float"):
+                yield pytest.param(cls, field.name, kind, id=f"{cls.__name__}.{field.name}")
+
+
+@pytest.mark.parametrize("cls, name, kind", list(_config_fields()))
+def test_every_config_field_refuses_values_of_the_wrong_kind(cls, name, kind):
+    bad = {"bool": ["yes", 1, None], "int": ["8", 2.5, float("nan"), None, True], "float": ["0.1", float("nan"),
+           float("inf"), None, False]}[kind]  # fmt: skip
+    default = cls()
+    for value in bad:
+        if value is None and "None" in str(next(f.type for f in dataclasses.fields(cls) if f.name == name)):
+            continue  # an optional field: None is its "unset"
+        with pytest.raises(ValueError, match=rf"^{name}: "):
+            dataclasses.replace(default, **{name: value})
+
+
+def test_a_bad_config_value_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:  # tyro's parser reports it, in its own box
+        main(["train", "--preset", "tiny", "--run-dir", str(tmp_path / "r"), "--config.learning-rate", "nan"])
+    assert exit_.value.code == 2
+    assert "learning_rate: must be a finite number, got nan" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -4,13 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from mjx_peg.config import EnvConfig, RenderConfig
-
-
-def _require(condition: bool, field: str, message: str) -> None:
-    if not condition:
-        raise ValueError(f"{field}: {message}")
-
+from mjx_peg.config import EnvConfig, RenderConfig, check_field_types
+from mjx_peg.config import require as _require
 
 NETWORK_DTYPES = ("float32", "bfloat16")
 CONV_IMPLS = ("direct", "space_to_depth", "im2col")
@@ -44,6 +39,7 @@ class NetworkConfig:
     """A dueling head: Q = V + A - mean(A), from two linear heads on the dense layer."""
 
     def __post_init__(self):
+        check_field_types(self)
         n = len(self.conv_features)
         _require(n > 0, "conv_features", "needs at least one convolution")
         _require(len(self.conv_kernels) == n, "conv_kernels", f"needs {n} entries, one per convolution")
@@ -142,6 +138,7 @@ class TrainConfig:
     """Stop once an evaluation's greedy success rate reaches this (above 1: never)."""
 
     def __post_init__(self):
+        check_field_types(self)
         for name in ("num_envs", "rollout_steps", "total_env_steps", "buffer_size", "batch_size", "target_period"):
             _require(getattr(self, name) > 0, name, "must be positive")
         for name in ("eval_every", "eval_envs", "checkpoint_every", "keep_checkpoints", "epsilon_decay_steps"):

@@ -271,6 +271,9 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
         if evaluations.reached_target:
             last_epoch = epoch  # stop here
         if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
+            # Every evaluation due up to this epoch is recorded before the checkpoint that a
+            # resume would start after: a kill between the two cannot lose one.
+            evaluations.run_ready(block=True)
             checkpoints.save(epoch, state)
         bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
     return last_epoch
