@@ -211,7 +211,7 @@ def _is_number(text: str) -> bool:
 def _read_json(path: Path):
     try:
         return json.loads(path.read_text())
-    except json.JSONDecodeError as error:
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise CalibrationError(f"{path}: not valid JSON ({error})") from None
 
 

@@ -113,18 +113,54 @@ def read_log(path: str | pathlib.Path) -> list[dict]:
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"session log {path}: no such file")
-    lines = path.read_text(encoding="utf-8").splitlines()
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as error:
+        raise ValueError(f"session log {path}: not UTF-8 text ({error.reason} at byte {error.start})") from None
     records = []
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
-            records.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
             if number == len(lines):
                 break  # the line being written when the session was killed
             raise ValueError(f"session log {path}: line {number} is not JSON") from None
+        problem = _record_problem(record)
+        if problem:
+            raise ValueError(f"session log {path}: line {number}: {problem}")
+        records.append(record)
     return records
+
+
+def _record_problem(record) -> str | None:
+    """What is wrong with a log record's shape (the fields the readers rely on), or None."""
+    if not isinstance(record, dict):
+        return f"expected a JSON object, got {type(record).__name__}"
+    if not isinstance(record.get("type"), str):
+        return "no record type"
+    for key in ("t", "wall_s", "trial"):
+        value = record.get(key)
+        if value is not None and not (isinstance(value, int | float) and not isinstance(value, bool)):
+            return f"{key} must be a number, got {value!r}"
+    if record["type"] == "tick":
+        if not isinstance(record.get("t"), int | float):
+            return "a tick without its time t"
+        controller = record.get("controller")
+        if controller is not None and not isinstance(controller, dict):
+            return f"controller must be an object or null, got {controller!r}"
+        if isinstance(controller, dict) and controller.get("position_mm") is not None:
+            position = controller["position_mm"]
+            if not (isinstance(position, list) and len(position) == 3 and all(_is_number(v) for v in position)):
+                return f"controller position_mm must be 3 numbers, got {position!r}"
+        if not isinstance(record.get("events", []), list):
+            return "events must be a list"
+    return None
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 # ---------------------------------------------------------------------------------------

@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -221,3 +223,65 @@ def test_a_bad_config_value_on_the_command_line_is_one_line_exit_2(tmp_path, cap
     assert exit_.value.code == 2
     assert "learning_rate: must be a finite number, got nan" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+# ---------------------------------------------------------------------------------------
+# Bad contents of every JSON file the project reads
+# ---------------------------------------------------------------------------------------
+BAD_JSON = {
+    "a list": "[1, 2]",
+    "null": "null",
+    "an empty object": "{}",
+    "not JSON": "{oops",
+    "not UTF-8": b"\xff\xfe{}",
+}
+
+
+def _readers(tmp_path):
+    import shutil
+
+    from teleop.calibration import CameraToScene, load_point_pairs
+    from teleop.devices.marker import MarkerConfig
+    from teleop.devices.tracking import CameraIntrinsics
+    from teleop.session_log import read_log
+    from train.checkpoint import load_policy
+
+    policy = tmp_path / "policy"
+    shutil.copytree(pathlib.Path(__file__).parents[1] / "checkpoints" / "ddqn-cpu" / "policy", policy)
+    return {
+        "policy.json": (policy / "policy.json", lambda: load_policy(policy)),
+        "calibration": (tmp_path / "calib.json", lambda: CameraToScene.from_json(tmp_path / "calib.json")),
+        "point pairs": (tmp_path / "pairs.json", lambda: load_point_pairs(tmp_path / "pairs.json")),
+        "intrinsics": (tmp_path / "K.json", lambda: CameraIntrinsics.from_json(tmp_path / "K.json")),
+        "controller": (tmp_path / "c.json", lambda: MarkerConfig.from_json(tmp_path / "c.json")),
+        "session log": (tmp_path / "log.jsonl", lambda: read_log(tmp_path / "log.jsonl")),
+    }
+
+
+@pytest.mark.parametrize("content", list(BAD_JSON), ids=list(BAD_JSON))
+def test_every_json_file_with_bad_contents_is_a_value_error_naming_it(content, tmp_path):
+    for name, (path, read) in _readers(tmp_path).items():
+        text = BAD_JSON[content]
+        if name == "session log" and content == "an empty object":
+            text = '{}\n{"type": "header"}\n'  # a line without a record type
+        if name == "session log" and content == "not JSON":
+            text = '{oops\n{"type": "header"}\n'  # (a bad last line is a killed session's, and skipped)
+        path.write_bytes(text) if isinstance(text, bytes) else path.write_text(text)
+        with pytest.raises(ValueError) as caught:
+            read()
+        assert str(path) in str(caught.value), (name, content, caught.value)
+
+
+def test_session_log_records_of_the_wrong_shape_name_their_line(tmp_path):
+    from teleop.session_log import read_log
+
+    log = tmp_path / "log.jsonl"
+    cases = {
+        '{"type": "tick", "t": "x"}': "line 2: t must be a number, got 'x'",
+        '{"type": "tick", "t": 0.1, "controller": 5}': "line 2: controller must be an object or null",
+        '{"type": "tick", "t": 0.1, "controller": {"position_mm": [1, 2]}}': "position_mm must be 3 numbers",
+    }
+    for line, message in cases.items():
+        log.write_text('{"type": "header", "t": 0.0}\n' + line + "\n" + '{"type": "trial_end", "t": 1.0}\n')
+        with pytest.raises(ValueError, match=re.escape(message)):
+            read_log(log)

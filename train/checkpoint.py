@@ -276,6 +276,8 @@ def load_policy(path: str | os.PathLike) -> Policy:
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise CheckpointError(f"checkpoint {sidecar_path}: malformed JSON: {error}") from None
     try:
+        if not isinstance(sidecar, dict):
+            raise ValueError(f"expected a JSON object, got {type(sidecar).__name__}")
         if sidecar.get("format") != POLICY_FORMAT:
             raise ValueError(f"unsupported format {sidecar.get('format')!r} (expected {POLICY_FORMAT})")
         if sidecar.get("num_actions") != NUM_ACTIONS:

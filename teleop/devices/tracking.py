@@ -112,7 +112,7 @@ class CameraIntrinsics:
             data = json.loads(path.read_text())
         except FileNotFoundError:
             raise ValueError(f"camera intrinsics file {path} not found") from None
-        except (OSError, json.JSONDecodeError) as error:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
             raise ValueError(f"camera intrinsics file {path}: not readable JSON ({error})") from None
         if not isinstance(data, dict):
             raise ValueError(f"camera intrinsics file {path}: expected a JSON object")
@@ -129,10 +129,10 @@ class CameraIntrinsics:
         if unknown or missing:
             problem = f"unknown keys {unknown}" if unknown else f"missing keys {missing}"
             raise ValueError(f"camera intrinsics file {path}: {problem}")
+        for name in ("fx", "fy", "cx", "cy", "depth_scale_mm"):
+            if name in data and not (isinstance(data[name], int | float) and not isinstance(data[name], bool)):
+                raise ValueError(f"camera intrinsics file {path}: {name}: expected a number, got {data[name]!r}")
         try:
-            for name in ("fx", "fy", "cx", "cy", "depth_scale_mm"):
-                if name in data:
-                    data[name] = float(data[name])
             return cls(**data)
         except (TypeError, ValueError) as error:
             raise ValueError(f"camera intrinsics file {path}: {error}") from None
