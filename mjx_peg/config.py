@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+
+import numpy as np
 
 from mjx_peg.dimensions import LAYOUTS
 
@@ -18,16 +21,16 @@ _require = require
 
 
 def _is_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
 def check_field_types(instance) -> None:
     """Every bool, int and float field of a config dataclass holds a value of its type.
 
     Ints are whole numbers (not bools, not 2.5), floats are finite numbers (NaN and infinity
-    are refused), `X | None` fields may also be None. A JSON file or a Python caller can
-    otherwise pass what the command line's parser would not, and it would surface later as
-    wrong behaviour. Runs before the fields' own checks, so those may assume the types.
+    are refused), `X | None` fields may also be None; NumPy scalars become Python ones. A JSON
+    file or a Python caller can otherwise pass what the command line's parser would not, and
+    it would surface later as wrong behaviour. Runs before the fields' own checks, so those may assume the types.
     """
     for field in dataclasses.fields(instance):
         kind, value = str(field.type), getattr(instance, field.name)
@@ -36,7 +39,8 @@ def check_field_types(instance) -> None:
         if optional and value is None:
             continue
         if kind == "bool":
-            require(isinstance(value, bool), field.name, f"must be true or false, got {value!r}")
+            require(isinstance(value, bool | np.bool_), field.name, f"must be true or false, got {value!r}")
+            object.__setattr__(instance, field.name, bool(value))
         elif kind == "int":
             require(
                 _is_number(value) and float(value).is_integer(), field.name, f"must be a whole number, got {value!r}"
@@ -44,6 +48,7 @@ def check_field_types(instance) -> None:
             object.__setattr__(instance, field.name, int(value))
         elif kind == "float":
             require(_is_number(value) and math.isfinite(value), field.name, f"must be a finite number, got {value!r}")
+            object.__setattr__(instance, field.name, float(value))  # plain Python numbers: JSON-ready
 
 
 @dataclasses.dataclass(frozen=True)
