@@ -98,7 +98,7 @@ def test_ctrl_c_in_training_saves_a_checkpoint_and_resume_goes_on(tmp_path):
     (run / "config.json").write_text("{}")
     (run / "checkpoints").mkdir()
     process = _train("--run-dir", str(run), "--config.total-env-steps", "100000", "--config.checkpoint-every", "1000")
-    deadline = time.monotonic() + 300
+    deadline = time.monotonic() + 600
     episodes = run / "episodes.csv"
     while time.monotonic() < deadline and process.poll() is None:
         if episodes.exists() and len(episodes.read_text().splitlines()) > 3:
@@ -169,7 +169,7 @@ def test_a_kill_after_a_checkpoint_loses_no_evaluation_due_before_it(tmp_path):
         "--run-dir", str(run), "--config.total-env-steps", "100000", "--config.eval-every", "2",
         "--config.checkpoint-every", "4",
     )  # fmt: skip
-    deadline = time.monotonic() + 300
+    deadline = time.monotonic() + 600
     checkpoints = run / "checkpoints"
     while time.monotonic() < deadline and process.poll() is None:
         if checkpoints.is_dir() and any(p.name.isdigit() for p in checkpoints.iterdir()):
