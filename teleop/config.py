@@ -10,15 +10,11 @@ import dataclasses
 
 import numpy as np
 
-from mjx_peg.config import EnvConfig
+from mjx_peg.config import EnvConfig, check_field_types
+from mjx_peg.config import require as _require
 
 MODES = ("auto", "manual", "hold")
 """Modes a trial can start in (`AutonomyConfig.start_mode`)."""
-
-
-def _require(condition: bool, field: str, message: str) -> None:
-    if not condition:
-        raise ValueError(f"{field}: {message}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +42,7 @@ class MappingConfig:
     """Jaw angle for grip 1 (closed past parallel: the jaws squeeze what they hold)."""
 
     def __post_init__(self):
+        check_field_types(self)
         _require(self.scale > 0, "scale", "must be positive")
         quat = np.asarray(self.controller_to_world_wxyz, float)
         _require(
@@ -97,6 +94,7 @@ class AutonomyConfig:
     this many times: the deterministic policy would see the same frames and loop forever."""
 
     def __post_init__(self):
+        check_field_types(self)
         _require(self.start_mode in MODES, "start_mode", f"{self.start_mode!r}; choose one of {MODES}")
         _require(self.allow_auto or self.start_mode != "auto", "start_mode", "cannot be 'auto' when allow_auto is off")
         _require(self.override_distance_mm > 0, "override_distance_mm", "must be positive")
@@ -128,6 +126,7 @@ class TrialConfig:
     """The trial fails if the ring is not on the target peg after this long."""
 
     def __post_init__(self):
+        check_field_types(self)
         _require(self.source_position in (None, 1, 2, 3), "source_position", "must be 1, 2, 3 or None")
         _require(self.target_position in (1, 2, 3), "target_position", "must be 1, 2 or 3")
         _require(self.source_position != self.target_position, "target_position", "must differ from the source")
@@ -151,6 +150,7 @@ class SessionConfig:
     """The session log is flushed at least this often (a killed session loses at most this)."""
 
     def __post_init__(self):
+        check_field_types(self)
         _require(self.env is None or isinstance(self.env, EnvConfig), "env", "must be an EnvConfig or None")
         _require(isinstance(self.mapping, MappingConfig), "mapping", "must be a MappingConfig")
         _require(isinstance(self.autonomy, AutonomyConfig), "autonomy", "must be an AutonomyConfig")

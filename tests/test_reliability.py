@@ -196,9 +196,11 @@ def test_contacts_in_the_mjx_env_are_one_line_not_a_traceback(capsys):
 # ---------------------------------------------------------------------------------------
 def _config_fields():
     from mjx_peg.config import EnvConfig, RenderConfig
+    from teleop.config import AutonomyConfig, MappingConfig, SessionConfig, TrialConfig
     from train.config import NetworkConfig, TrainConfig
 
-    for cls in (RenderConfig, EnvConfig, NetworkConfig, TrainConfig):
+    configs = (RenderConfig, EnvConfig, NetworkConfig, TrainConfig, MappingConfig, AutonomyConfig, TrialConfig)
+    for cls in (*configs, SessionConfig):
         for field in dataclasses.fields(cls):
             kind = str(field.type).removesuffix(" | None")
             if kind in ("bool", "int", "float"):
