@@ -59,11 +59,12 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     report = json.loads(path.read_text())
     evals = [json.loads(line) for line in (tmp_path / "run" / "eval.jsonl").read_text().splitlines()]
     assert report["seed"] == 3 and json.loads((tmp_path / "run" / "config.json").read_text())["seed"] == 3
-    # A target of 0 is reached by the first evaluation. It stops the run, unless it waited for
-    # the evaluation to compile: then the run's last epoch evaluates too.
+    # A target of 0 is reached by the first evaluation, and it stops the run there: if it waited
+    # for its program to compile, the checkpoint of the same epoch waited for it in turn.
     assert report["seconds_to_target"] == evals[0]["wall_seconds"]
     assert report["env_steps_to_target"] == evals[0]["env_steps"] == 2 * PRESETS["tiny"].steps_per_epoch
-    assert report["deferred_evaluations"] == len(evals) - 1 and report["env_steps"] == evals[-1]["env_steps"]
+    assert len(evals) == 1 and report["deferred_evaluations"] in (0, 1)
+    assert report["env_steps"] == evals[-1]["env_steps"]
     assert 0 < report["seconds_to_target"] <= report["wall_seconds"]
     assert 0.0 <= report["random_success"] <= 1.0 and report["env_steps_per_s_env_only"] > 0
     assert {"lower", "init", "collect", "learn"} <= set(report["compile_seconds"])

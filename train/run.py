@@ -268,12 +268,14 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
         evaluations.run_ready()  # those that waited for their program, once it is compiled
         if epoch % config.eval_every == 0 or epoch == last_epoch:
             evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch)
-        if evaluations.reached_target:
-            last_epoch = epoch  # stop here
-        if epoch % config.checkpoint_every == 0 or epoch == last_epoch:
+        checkpoint_due = epoch % config.checkpoint_every == 0 or epoch == last_epoch
+        if checkpoint_due:
             # Every evaluation due up to this epoch is recorded before the checkpoint that a
             # resume would start after: a kill between the two cannot lose one.
             evaluations.run_ready(block=True)
+        if evaluations.reached_target:
+            last_epoch = epoch  # stop here
+        if checkpoint_due or epoch == last_epoch:
             checkpoints.save(epoch, state)
         bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
     return last_epoch
