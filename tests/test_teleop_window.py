@@ -357,7 +357,7 @@ def test_a_window_closed_mid_trial_keeps_the_log_and_marks_the_trial_stopped(dis
         display.hold(program.window, "Right", 0.5)
         program.wait_for(lambda rs: sum(r.get("type") == "tick" for r in rs) > 20, 10, "ticks")
         display.close_window(program.window)
-        returncode = program.finish()
+        returncode = program.finish(timeout_s=120)  # under a loaded CI, exiting took over 30 s once
     finally:
         program.kill()
     from teleop.session_log import trial_metrics
