@@ -183,6 +183,24 @@ def test_a_kill_after_a_checkpoint_loses_no_evaluation_due_before_it(tmp_path):
     assert set(range(2, max(saved) + 1, 2)) <= set(evaluated), (saved, evaluated)
 
 
+def test_an_edited_config_json_is_refused_on_resume_before_compiling(tiny_run, tmp_path, capsys):
+    """config.json changed after the run started (the network's width): one line naming it, in seconds."""
+    import shutil
+
+    run_dir, _ = tiny_run
+    edited = tmp_path / "run"
+    shutil.copytree(run_dir, edited)
+    config = json.loads((edited / "config.json").read_text())
+    config["network"]["hidden"] = config["network"]["hidden"] * 2
+    (edited / "config.json").write_text(json.dumps(config))
+    assert main(["train", "--run-dir", str(edited), "--resume"]) == 2
+    captured = capsys.readouterr()
+    (line,) = captured.err.strip().splitlines()
+    assert line.startswith(f"mjx-peg train: checkpoint {edited / 'checkpoints'}")
+    assert f"does not match {edited / 'config.json'}" in line and "edited after the run started" in line
+    assert "ready in" not in captured.out  # refused before compiling
+
+
 def test_contacts_in_the_mjx_env_are_one_line_not_a_traceback(capsys):
     from mjx_peg.config import EnvConfig
     from mjx_peg.env import PegTransferEnv

@@ -118,6 +118,23 @@ def test_a_simulated_study_is_labelled_in_every_artefact(tmp_path):
     assert json.loads((tmp_path / "study" / "study.json").read_text())["simulated"] is True
 
 
+def test_a_session_without_procedures_is_listed_as_left_out(tmp_path):
+    """A finished session whose log holds no complete procedure (empty, or missing) is named, not dropped silently."""
+    make_study(tmp_path / "study", simulated=False)
+    empty = results_lib.new_session_dir(tmp_path / "study", "C", "manual")
+    with SessionLog(empty / "session.jsonl") as log:
+        log.write({"type": "header", "t": 0.0})
+    results_lib.write_results(empty, {"simulated": False, "participant": "C"})
+    missing = results_lib.new_session_dir(tmp_path / "study", "D", "semi")
+    results_lib.write_results(missing, {"simulated": False, "participant": "D"})
+    text, data = report_lib.report(tmp_path / "study")
+    assert report_lib.table1(results_lib.load_study(tmp_path / "study")).participants == 2
+    assert "left out of Table 1: 2 of 6 sessions" in text
+    assert f"participant C, manual: {empty / 'session.jsonl'} holds no complete procedure" in text
+    assert "participant D, semi: no session log (session.jsonl is missing)" in text
+    assert [entry["session"] for entry in data["excluded"]] == [str(empty), str(missing)]
+
+
 def test_fig2b_correspondence_is_the_rmse_after_the_mapping(tmp_path):
     write_log(tmp_path / "s.jsonl", LEGS[("A", "manual")])
     records = read_log(tmp_path / "s.jsonl")

@@ -17,6 +17,7 @@ import math
 import os
 import pathlib
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -58,7 +59,9 @@ class Program:
         argv = [sys.executable, "-m", "mjx_peg.cli", "teleop", "--device", device, "--log", str(self.log), *args]
         self.launched = time.perf_counter()
         with self.stdout.open("w") as out:
-            self.process = subprocess.Popen(argv, cwd=ROOT, env=display.env(), stdout=out, stderr=subprocess.STDOUT)
+            self.process = subprocess.Popen(
+                argv, cwd=ROOT, env=display.env(PYTHONFAULTHANDLER="1"), stdout=out, stderr=subprocess.STDOUT
+            )
         self.window = display.find_window(TITLE, timeout_s=120)
         self.shots: dict[str, np.ndarray] = {}
 
@@ -106,11 +109,16 @@ class Program:
         return self.stdout.read_text() if self.stdout.exists() else ""
 
     def finish(self, timeout_s: float = 30) -> int:
+        """Waits for the program to exit; if it does not, fails with every thread's stack (faulthandler)."""
         try:
             return self.process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            self.process.kill()
-            raise
+            self.process.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: the stacks go to its output
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+            raise AssertionError(f"the program did not exit within {timeout_s} s:\n{self.output()}") from None
 
     def kill(self) -> None:
         if self.process.poll() is None:

@@ -137,6 +137,31 @@ class RunCheckpoints:
             copying.result()
         self._manager.wait_until_finished()
 
+    def check_matches(self, epoch: int, abstract_state, config_path: pathlib.Path) -> None:
+        """Raises CheckpointError if the checkpoint of `epoch` does not hold the arrays of
+        `abstract_state` (shapes from `jax.eval_shape`): read from its metadata, before compiling.
+
+        A mismatch means the run's `config_path` was edited after the run started.
+        """
+        expected = {
+            key: (tuple(leaf.shape), np.dtype(leaf.dtype)) for key, leaf in _nonempty_leaves(abstract_state).items()
+        }
+        try:
+            metadata = ocp.StandardCheckpointer().metadata(self.directory / str(epoch) / "default").item_metadata
+            saved = {key: (tuple(leaf.shape), np.dtype(leaf.dtype)) for key, leaf in metadata.items()}
+        except (FileNotFoundError, ValueError, KeyError, AttributeError, TypeError) as error:
+            raise CheckpointError(f"checkpoint {self.directory / str(epoch)}: unreadable: {error}") from None
+        differing = [key for key in expected if saved.get(key) != expected[key]] + [
+            k for k in saved if k not in expected
+        ]
+        if differing:
+            key = differing[0]
+            raise CheckpointError(
+                f"checkpoint {self.directory / str(epoch)} does not match {config_path}: array {key} is "
+                f"{saved.get(key, 'absent')} in the checkpoint and {expected.get(key, 'absent')} by the config "
+                f"({len(differing)} arrays differ); was {config_path.name} edited after the run started?"
+            )
+
     def restore(self, epoch: int, abstract_state):
         """Restores the state saved at `epoch` with the shapes and shardings of `abstract_state`."""
         self.wait()

@@ -178,6 +178,10 @@ class Trainer:
             self._init_compiled = _ready_everywhere(jitted, "init", rng)
         return self._init_compiled(rng)
 
+    def initial_shapes(self) -> TrainState:
+        """The shapes and dtypes of `init`'s state, traced without compiling (`jax.eval_shape`)."""
+        return jax.eval_shape(self._init, jax.random.PRNGKey(self.config.seed))
+
     def _jit_init(self, shapes):
         return jax.jit(self._init, out_shardings=self.state_shardings(shapes))
 

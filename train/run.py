@@ -133,6 +133,8 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         resume_epoch = checkpoints.latest_epoch() if resume else None
         if resume and resume_epoch is None:
             raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
+        if resume_epoch is not None:  # before minutes of compiling
+            checkpoints.check_matches(resume_epoch, trainer.initial_shapes(), run_dir / CONFIG_FILE)
         compile_seconds = trainer.compile(config.eval_envs)  # the evaluation's goes on in a thread
         state = trainer.init()
         if resume_epoch is not None:

@@ -26,7 +26,7 @@ from teleop import mapping as mapping_lib
 from teleop.config import MappingConfig
 from teleop.session_log import read_log, trial_metrics
 from teleop.study.protocol import Leg, LegResult, ProcedureMetrics, procedure_metrics, protocol_legs
-from teleop.study.results import PAPER_TABLE1, Study, load_study
+from teleop.study.results import PAPER_TABLE1, SessionRecord, Study, load_study
 
 _TITLES = {"manual": "Manual", "semi": "Semi-autonomous", "semi-feedback": "Semi-auto. + feedback"}
 
@@ -119,6 +119,17 @@ def reduction_pct(manual: float, semi: float) -> float:
     return 100.0 * (manual - semi) / manual if manual and math.isfinite(manual) and math.isfinite(semi) else math.nan
 
 
+def excluded_sessions(study: Study) -> list[tuple[SessionRecord, str]]:
+    """The finished sessions Table 1 leaves out, each with why (a log without a complete procedure)."""
+    excluded = []
+    for session in study.sessions:
+        if not session.log_path.is_file():
+            excluded.append((session, f"no session log ({session.log_path.name} is missing)"))
+        elif not procedures_from_log(session.log_path):
+            excluded.append((session, f"{session.log_path} holds no complete procedure"))
+    return excluded
+
+
 def participant_rows(study: Study) -> list[ParticipantRow]:
     """Every participant's means per condition (all its sessions of that condition pooled)."""
     rows = []
@@ -127,7 +138,7 @@ def participant_rows(study: Study) -> list[ParticipantRow]:
             sessions = [s for s in study.of(condition) if s.participant == participant]
             if not sessions:
                 continue
-            procedures = [p for s in sessions for p in procedures_from_log(s.log_path)]
+            procedures = [p for s in sessions if s.log_path.is_file() for p in procedures_from_log(s.log_path)]
             if not procedures:
                 continue
             done = [p.T_s for p in procedures if p.success]
@@ -285,9 +296,10 @@ class Correspondence:
 def mapping_from_log(records: Sequence[dict]) -> MappingConfig:
     """The session's mapping configuration, from the log's header (defaults if it has none)."""
     header = next((r for r in records if r.get("type") == "header"), None)
-    if header is None:
+    mapping = (header or {}).get("config", {}).get("mapping")
+    if mapping is None:
         return MappingConfig()
-    data = dict(header["config"]["mapping"])
+    data = dict(mapping)
     for key in ("controller_to_world_wxyz", "z_range_mm"):
         if key in data:
             data[key] = tuple(data[key])
@@ -348,7 +360,7 @@ def study_correspondence(study: Study, condition: str | None = None) -> dict:
     """RMSE of the gripper against the mapped controller over every session (of a condition): pooled and spread."""
     per_session, squared, count = [], 0.0, 0
     for session in study.sessions:
-        if condition is not None and session.condition != condition:
+        if (condition is not None and session.condition != condition) or not session.log_path.is_file():
             continue
         c = correspondence(read_log(session.log_path))
         if len(c.t_s) == 0:
@@ -423,9 +435,15 @@ def report(study_dir: str | pathlib.Path, plot: str | pathlib.Path | None = None
         raise ValueError(f"study {study.path}: has no finished sessions (no results.json)")
     table = table1(study)
     text = format_table1(table, study.path)
+    excluded = excluded_sessions(study)
     data = {"table1": table.as_dict(), "correspondence": {}}
+    data["excluded"] = [{"session": str(s.path), "reason": why} for s, why in excluded]
     label = "SIMULATED " if study.simulated else ""
-    lines = ["", f"{label}Fig. 2(b) correspondence: RMSE of the gripper against the controller after the mapping"]
+    lines = []
+    if excluded:
+        lines += ["", f"left out of Table 1: {len(excluded)} of {len(study.sessions)} sessions"]
+        lines += [f"  participant {s.participant}, {s.condition}: {why}" for s, why in excluded]
+    lines += ["", f"{label}Fig. 2(b) correspondence: RMSE of the gripper against the controller after the mapping"]
     for condition in study.conditions():
         stats = study_correspondence(study, condition)
         data["correspondence"][condition] = stats
