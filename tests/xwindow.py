@@ -118,6 +118,8 @@ class VirtualDisplay:
                 window=target, client_type=protocols, data=(32, [delete, X.CurrentTime, 0, 0, 0])
             )
             target.send_event(message, event_mask=X.NoEventMask)
-            connection.flush()
+            # A round trip: the server has handled the request before the connection closes.
+            # flush() then close() lost the request under load (1 in 3 closes ignored).
+            connection.sync()
         finally:
             connection.close()
