@@ -16,7 +16,6 @@ from the physics.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
 import datetime
@@ -35,7 +34,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_peg.cli import UsageError
+from mjx_peg.cli import ArgumentParser, UsageError
 from mjx_peg.config import EnvConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import geom_poses
@@ -81,15 +80,8 @@ class EnvBenchArgs:
             raise ValueError(f"repeats: must be at least 1, got {self.repeats}")
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse that raises UsageError (exit status 2 in `mjx-peg`) instead of exiting."""
-
-    def error(self, message):
-        raise UsageError(f"{self.prog}: {message}")
-
-
 def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
-    parser = _Parser(prog="mjx-peg bench env", description="Env-steps/s of the batched env step.")
+    parser = ArgumentParser(prog="mjx-peg bench env", description="Env-steps/s of the batched env step.")
     parser.add_argument("--num-envs", type=int, nargs="+", help="batch sizes (default: 1 16 on CPU)")
     parser.add_argument("--steps", type=int, help="timed calls per batch size (default: 10 on CPU)")
     parser.add_argument("--repeats", type=int, default=3, help="timed rounds per batch size; the best counts")
@@ -443,11 +435,14 @@ def env_main(argv: list[str]) -> int:
     return 1 if any("error" in r for r in report["results"]) else 0
 
 
-_USAGE = """usage: mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]
-       mjx-peg bench train [--preset P] [--target-success S] ...   (see --help)
-       mjx-peg bench memory [--preset P] [--verify] ...             bytes per env and transition (see --help)
-       mjx-peg bench gym [...]                                      SB3 DQN against ours (see --help)
-       mjx-peg bench learner [--preset P] [--dtypes D ...] ...      gradient steps/s per network variant"""
+_USAGE = """usage: mjx-peg bench BENCHMARK [OPTIONS]   (mjx-peg bench BENCHMARK --help)
+
+benchmarks:
+  env       env steps/s of the batched env step, per batch size
+  train     wall-clock and env steps of a training run to a target success
+  memory    bytes per env and per transition; the largest run that fits
+  gym       Stable-Baselines3's DQN against ours on the Gymnasium env
+  learner   gradient steps/s per network variant"""
 
 
 def main(argv: list[str]) -> int:
@@ -476,4 +471,6 @@ def main(argv: list[str]) -> int:
         from train.bench_learner import main as learner_bench_main
 
         return learner_bench_main(rest)
-    raise UsageError(f"unknown benchmark {name!r}; choose env, train, memory, gym or learner")
+    raise UsageError(
+        f"unknown benchmark {name!r}; choose env, train, memory, gym or learner (see mjx-peg bench --help)"
+    )

@@ -474,9 +474,11 @@ def format_report(report: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """`python3 -m mjx_peg.bench_gym [ARGS]` (see `--help`)."""
-    import tyro
+    from mjx_peg.cli import parse_dataclass_args
 
-    args = tyro.cli(GymBenchArgs, args=sys.argv[1:] if argv is None else argv, prog="python3 -m mjx_peg.bench_gym")
+    args = parse_dataclass_args(GymBenchArgs, sys.argv[1:] if argv is None else argv, prog="mjx-peg bench gym")
+    if args is None:
+        return 0
     report = run_gym_bench(args)
     print(format_report(report))
     if args.json_out:
@@ -486,4 +488,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from mjx_peg.cli import main as cli_main
+
+    sys.exit(cli_main(["bench", "gym", *sys.argv[1:]]))  # one-line errors, exit 2

@@ -3,9 +3,9 @@
     mjx-peg train [OPTIONS]          train a policy (see `mjx-peg train --help`)
     mjx-peg eval CHECKPOINT          evaluate a checkpoint's greedy policy
     mjx-peg bench env|train|memory|gym|learner  benchmarks
-    mjx-peg scene --write            regenerate the shipped scene files
+    mjx-peg scene --write | --check  regenerate or check the shipped scene files
     mjx-peg teleop [OPTIONS]         interactive semi-autonomous session (see `mjx-peg teleop --help`)
-    mjx-peg study run|report         the user study
+    mjx-peg study run|simulate|report  the user study
 
 Every subcommand exits with status 2 and a one-line message on bad input. Compiled programs
 are cached on disk (`mjx_peg.compile_cache`; `MJX_PEG_COMPILE_CACHE=off` turns it off).
@@ -13,7 +13,11 @@ are cached on disk (`mjx_peg.compile_cache`; `MJX_PEG_COMPILE_CACHE=off` turns i
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import importlib
+import io
+import os
 import sys
 
 # Subcommand -> "module:function"; each function takes the remaining argv and returns an
@@ -24,7 +28,7 @@ SUBCOMMANDS = {
     "bench": ("mjx_peg.bench:main", "benchmarks: `bench env|train|memory|gym|learner`"),
     "scene": ("mjx_peg.cli:scene_main", "regenerate or check the shipped MJCF scene files"),
     "teleop": ("teleop.cli:main", "interactive semi-autonomous session (policy + handheld controller)"),
-    "study": ("teleop.study.cli:main", "the user study: `study run`, `study report`"),
+    "study": ("teleop.study.cli:main", "the user study: `study run`, `study simulate`, `study report`"),
 }
 
 
@@ -32,16 +36,58 @@ class UsageError(Exception):
     """Bad input from the command line or a file it names: exit status 2."""
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are a UsageError (one line, exit 2), not usage text."""
+
+    def error(self, message: str):
+        raise UsageError(f"{message} (see {self.prog} --help)")
+
+
+def parse_dataclass_args(cls, argv: list[str], *, prog: str, description: str | None = None, default=None):
+    """`tyro.cli` for a subcommand: `--help` prints the help and returns None; bad arguments
+    raise a UsageError of one line (tyro's message without its box)."""
+    import tyro
+
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(cls, args=argv, prog=prog, description=description, default=default)
+    except SystemExit as exit_:
+        if not exit_.code:
+            return None
+        raise UsageError(f"{_boxed_message(captured.getvalue())} (see {prog} --help)") from None
+
+
+def _boxed_message(text: str) -> str:
+    """The message inside tyro's error box (its title row, then the message; drawn in Unicode
+    or ASCII, depending on the stream)."""
+    rows = [line.strip().strip("│|╭╮╰╯+").strip() for line in text.splitlines()]
+    rows = [row.strip("─- ") if set(row) <= set("─- ") else row for row in rows]
+    rows = [row.strip("─- ") for row in rows if row.strip("─- ")]
+    rows = [row for row in rows if not row.startswith(("For full helptext", "mjx-peg ", "python3 -m "))]
+    if len(rows) < 2:
+        return text.strip() or "bad arguments"
+    message = rows[1]  # rows[0] is the box's title
+    if message.endswith(":") and len(rows) > 2:  # "Missing from ...:" then what is missing
+        message = f"{message} {rows[2]}"
+    return message
+
+
 def scene_main(argv: list[str]) -> int:
     """`mjx-peg scene --write | --check`."""
     from mjx_peg import scene
     from mjx_peg.dimensions import scene_dimensions
 
-    if argv == ["--write"]:
+    parser = ArgumentParser(prog="mjx-peg scene", description="Regenerate or check the shipped MJCF scene files.")
+    action = parser.add_mutually_exclusive_group(required=True)
+    action.add_argument("--write", action="store_true", help="write mjx_peg/assets/*.xml from the dimensions")
+    action.add_argument("--check", action="store_true", help="exit 2 if a shipped scene file is stale")
+    args = parser.parse_args(argv)
+    if args.write:
         for path in scene.write_assets():
             print(f"wrote {path}")
         return 0
-    if argv == ["--check"]:
+    if args.check:
         stale = [
             str(scene.asset_path(layout))
             for layout in ("paper", "fls")
@@ -50,8 +96,7 @@ def scene_main(argv: list[str]) -> int:
         if stale:
             raise UsageError(f"stale scene file(s), run `mjx-peg scene --write`: {', '.join(stale)}")
         print("scene files are current")
-        return 0
-    raise UsageError("usage: mjx-peg scene --write | --check")
+    return 0
 
 
 def _usage() -> str:
@@ -84,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as error:  # a path that is missing or cannot be created, read or written
         print(f"mjx-peg {name}: {_os_error_line(error)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `mjx-peg ... | head`: the reader left
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (Python's exit flush would complain again)
+        return 141
     except KeyboardInterrupt as interrupt:  # Ctrl+C: one line (training saved a checkpoint first)
         print(f"mjx-peg {name}: {interrupt or 'interrupted'}", file=sys.stderr)
         return 130

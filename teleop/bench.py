@@ -20,7 +20,6 @@ params of the CPU preset's network: the same network size, so the same latency.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import pathlib
@@ -30,6 +29,7 @@ import time
 import numpy as np
 
 from mjx_peg.bench import host_cpu
+from mjx_peg.cli import ArgumentParser
 
 
 def _fresh_policy(tmp: pathlib.Path):
@@ -260,7 +260,7 @@ def bench_main(argv: list[str]) -> int:
     """`mjx-peg teleop bench [--checkpoint PATH] [--seconds S] [--realtime-seconds S] [--json PATH]`."""
     import tempfile
 
-    parser = argparse.ArgumentParser(prog="mjx-peg teleop bench", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="mjx-peg teleop bench", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", help="policy folder; default: newest under checkpoints/, else fresh params")
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds of AUTO, as fast as possible")
     parser.add_argument("--realtime-seconds", type=float, default=5.0, help="seconds of AUTO paced to the wall clock")

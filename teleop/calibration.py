@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mjx_peg.cli import ArgumentParser
 from teleop.devices.base import Device, DeviceError
 from teleop.filters import quat_from_matrix, quat_multiply
 
@@ -387,7 +388,7 @@ def _triple(text: str) -> tuple[int, int, int]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="mjx-peg teleop calibrate",
         description="Fit the camera-to-scene transform from touched points (recorded pairs or a live device).",
     )
@@ -412,7 +413,12 @@ def _parser() -> argparse.ArgumentParser:
     live.add_argument("--aruco-id", type=int, default=None, help="the ArUco marker's id (default: lowest seen)")
     live.add_argument("--marker-length-mm", type=float, default=30.0, help="the ArUco marker's side, mm")
     live.add_argument(
-        "--tip-offset-mm", type=float, nargs=3, default=(0.0, 0.0, 0.0), help="webcam: tip in marker frame"
+        "--tip-offset-mm",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        default=(0.0, 0.0, 0.0),
+        help="webcam: tip in marker frame",
     )
     live.add_argument("--camera", default="0", help="webcam: index or path")
     live.add_argument("--intrinsics", type=Path, help="webcam: camera intrinsics JSON (default: a 60-degree guess)")

@@ -25,6 +25,8 @@ import sys
 import textwrap
 import time
 
+from mjx_peg.cli import ArgumentParser
+
 DEVICES = ("handheld", "webcam", "keyboard", "replay", "scripted")
 
 
@@ -44,7 +46,7 @@ def _key_map_text() -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="mjx-peg teleop",
         description=textwrap.fill(
             "Semi-autonomous peg transfer: the policy approaches (AUTO), you take over by moving the "
@@ -202,7 +204,7 @@ def run_main(argv: list[str]) -> int:
         if path is None:
             raise _usage_error("--checkpoint: semi-autonomous mode needs a policy (none under checkpoints/)")
         policy = load_policy(path)  # CheckpointError (a ValueError) names the path
-        print(f"policy: {path}")
+        print(f"policy: {policy.describe()}")
     elif args.checkpoint:
         print("mjx-peg teleop: --mode manual ignores --checkpoint", file=sys.stderr)
     frame = (1.0, 0.0, 0.0, 0.0)
@@ -272,7 +274,9 @@ def run_main(argv: list[str]) -> int:
         print(f"{mode}: {row['trials']} transfers, success {row['success_rate']:.0%}, {means}")
     print(f"session log: {log_path}")
     if recorder is not None:
-        print(f"video: {args.record} ({recorder.frames} frames)")
+        from mjx_peg.gl_backend import describe_backend
+
+        print(f"video: {args.record} ({recorder.frames} frames; {describe_backend()})")
     return 0 if all(r.success or r.reason == "input ended" for r in results) else 1
 
 

@@ -109,7 +109,8 @@ class VideoRecorder:
             reason = (str(error).splitlines() or [type(error).__name__])[0]
             raise RuntimeError(
                 f"video {self.path}: MuJoCo's offscreen renderer failed with MUJOCO_GL={backend} ({reason}); "
-                "without a display, import mjx_peg before mujoco or set MUJOCO_GL=egl, with libegl1 installed"
+                "without a display, import mjx_peg before mujoco (it chooses EGL or OSMesa) or set MUJOCO_GL=egl, "
+                "with libegl1 libegl-mesa0 installed"
             ) from None
         if camera is None:
             self._camera = mujoco.MjvCamera()

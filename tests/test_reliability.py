@@ -198,7 +198,7 @@ def test_an_edited_config_json_is_refused_on_resume_before_compiling(tiny_run, t
     (line,) = captured.err.strip().splitlines()
     assert line.startswith(f"mjx-peg train: checkpoint {edited / 'checkpoints'}")
     assert f"does not match {edited / 'config.json'}" in line and "edited after the run started" in line
-    assert "ready in" not in captured.out  # refused before compiling
+    assert "compiled in" not in captured.out  # refused before compiling
 
 
 def test_contacts_in_the_mjx_env_are_one_line_not_a_traceback(capsys):

@@ -438,16 +438,21 @@ def test_cli_headless_session_records_a_video_without_a_display_or_any_variable(
 
 
 def test_mujoco_gl_defaults_to_egl_only_without_a_display_and_without_a_choice():
-    from mjx_peg.gl_backend import apply_default_backend, headless_backend
+    from mjx_peg.gl_backend import apply_default_backend, describe_backend, headless_backend
 
     assert headless_backend({}, "linux") == "egl"
     assert headless_backend({"DISPLAY": ":0"}, "linux") is None
     assert headless_backend({"WAYLAND_DISPLAY": "wayland-0"}, "linux") is None
     assert headless_backend({"MUJOCO_GL": "osmesa"}, "linux") is None  # the user's choice is kept
     assert headless_backend({}, "darwin") is None
+    only_osmesa = {"EGL": None, "OSMesa": "libOSMesa.so.8"}.get
+    assert headless_backend({}, "linux", only_osmesa) == "osmesa"
+    assert headless_backend({}, "linux", {"EGL": "libEGL.so.1", "OSMesa": None}.get) == "egl"
     environ = {}
-    assert apply_default_backend(environ, "linux") and environ == {"MUJOCO_GL": "egl"}
+    assert apply_default_backend(environ, "linux") and environ["MUJOCO_GL"] == "egl"
     assert not apply_default_backend(environ, "linux")
+    assert describe_backend(environ) == "MUJOCO_GL=egl (chosen by mjx_peg: no display)"
+    assert describe_backend({"MUJOCO_GL": "osmesa"}) == "MUJOCO_GL=osmesa"
 
 
 @pytest.mark.parametrize(

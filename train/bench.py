@@ -14,7 +14,6 @@ import tempfile
 import time
 
 import jax
-import tyro
 
 from train.config import PRESETS
 
@@ -57,10 +56,12 @@ def env_only_rate(env, num_envs: int, steps: int = 20) -> float:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_peg.cli import UsageError
+    from mjx_peg.cli import UsageError, parse_dataclass_args
     from train.run import run_training
 
-    command = tyro.cli(TrainBenchCommand, args=argv, prog="mjx-peg bench train")
+    command = parse_dataclass_args(TrainBenchCommand, argv, prog="mjx-peg bench train")
+    if command is None:
+        return 0
     if command.preset not in PRESETS:
         raise UsageError(f"--preset: unknown preset {command.preset!r}; choose one of {sorted(PRESETS)}")
     config = dataclasses.replace(PRESETS[command.preset], stop_at_success=command.target_success)

@@ -20,7 +20,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import tyro
 
 from train.config import CONV_IMPLS, NETWORK_DTYPES, PRESETS, TrainConfig
 
@@ -98,9 +97,11 @@ def time_learner(config: TrainConfig, repeats: int) -> dict:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_peg.cli import UsageError
+    from mjx_peg.cli import UsageError, parse_dataclass_args
 
-    command = tyro.cli(LearnerBenchCommand, args=argv, prog="mjx-peg bench learner")
+    command = parse_dataclass_args(LearnerBenchCommand, argv, prog="mjx-peg bench learner")
+    if command is None:
+        return 0
     if command.preset not in PRESETS:
         raise UsageError(f"--preset: unknown preset {command.preset!r}; choose one of {sorted(PRESETS)}")
     if command.repeats < 1:

@@ -25,7 +25,6 @@ import pathlib
 
 import jax
 import numpy as np
-import tyro
 
 from train.config import PRESETS, TrainConfig
 
@@ -34,7 +33,7 @@ _GIB = 2**30
 
 @dataclasses.dataclass(frozen=True)
 class MemoryBenchCommand:
-    """Benchmark memory: bytes per env and per replay transition; the largest N and buffer."""
+    """Benchmark memory: bytes per env and per transition; the largest N and buffer."""
 
     preset: str = "gpu"
     """Training preset whose env, network and N are measured."""
@@ -244,9 +243,11 @@ def format_report(report: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_peg.cli import UsageError
+    from mjx_peg.cli import UsageError, parse_dataclass_args
 
-    command = tyro.cli(MemoryBenchCommand, args=argv, prog="mjx-peg bench memory")
+    command = parse_dataclass_args(MemoryBenchCommand, argv, prog="mjx-peg bench memory")
+    if command is None:
+        return 0
     if command.preset not in PRESETS:
         raise UsageError(f"--preset: unknown preset {command.preset!r}; choose one of {sorted(PRESETS)}")
     if command.probe_envs is not None and not 0 < command.probe_envs[0] < command.probe_envs[1]:

@@ -225,6 +225,18 @@ class Policy:
     env_config: EnvConfig
     params: dict
     metadata: dict
+    path: pathlib.Path | None = None
+    """The folder it was loaded from."""
+
+    def describe(self) -> str:
+        """Where it is and what it is, in one line: folder, epoch, training-time success, frames."""
+        m, render = self.metadata, self.env_config.render
+        trained = ""
+        if "epoch" in m and "success_rate" in m:
+            trained = (
+                f" (epoch {m['epoch']}, {m['success_rate']:.1%} greedy success over {m.get('episodes', '?')} episodes)"
+            )
+        return f"{self.path}{trained}; {render.image_size}x{render.image_size}x{render.frame_stack} frames"
 
     @property
     def network(self) -> QNetwork:
@@ -282,6 +294,16 @@ def _moved_aside(path: pathlib.Path) -> pathlib.Path:
     return max(moved, key=lambda p: p.stat().st_mtime) if moved else path
 
 
+def policy_folder(path: str | os.PathLike) -> pathlib.Path:
+    """The policy folder `path` names: itself if it holds a policy, else a run folder's
+    `best_policy/`, else its `policy/` (else `path`, for `load_policy` to name what is missing)."""
+    path = pathlib.Path(path)
+    for candidate in (path, path / "best_policy", path / "policy"):
+        if (candidate / POLICY_FILE).is_file():
+            return candidate
+    return path
+
+
 def load_policy(path: str | os.PathLike) -> Policy:
     """Loads a policy folder (or a run folder, using its `policy/`).
 
@@ -321,4 +343,4 @@ def load_policy(path: str | os.PathLike) -> Policy:
         first_line = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise CheckpointError(f"checkpoint {params_path}: corrupt or incompatible params: {first_line}") from None
     params = jax.tree.map(np.asarray, params)
-    return Policy(network_config, env_config, params, sidecar.get("metadata", {}))
+    return Policy(network_config, env_config, params, sidecar.get("metadata", {}), path)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+import typing
 
 import tyro
 
@@ -16,18 +17,21 @@ class TrainCommand:
 
     config: TrainConfig = PRESETS["cpu"]
     """The run's configuration (start from --preset, override any field)."""
-    run_dir: str = "runs/default"
-    """Folder for the run's config, logs, checkpoints and policy; never overwritten."""
+    run_dir: str | None = None
+    """Folder for the run's config, logs, checkpoints and policies (default: a new
+    runs/<preset>-<YYYYmmdd-HHMMSS>); an earlier run's files are never overwritten."""
     resume: bool = False
     """Continue the run in --run-dir from its latest checkpoint."""
+    stop_after_epochs: int | None = None
+    """Stop after this many epochs (of the run's total); the run stays resumable."""
 
 
 @dataclasses.dataclass(frozen=True)
 class EvalCommand:
     """Evaluate a checkpoint's greedy policy on fresh episodes."""
 
-    checkpoint: tyro.conf.Positional[str]
-    """A policy folder (or a run folder, for its policy/)."""
+    checkpoint: typing.Annotated[tyro.conf.Positional[str], tyro.conf.arg(metavar="CHECKPOINT")]
+    """A policy folder, or a run folder: its best_policy/ (else its policy/)."""
     episodes: int = 256
     """Fresh episodes to run (all start positions, random yaws)."""
     seed: int = 12345
@@ -57,39 +61,67 @@ def _split_preset(argv: list[str]) -> tuple[str, list[str]]:
 
 def train_main(argv: list[str]) -> int:
     """`mjx-peg train [--preset cpu|gpu|tiny] [--run-dir DIR] [--resume] [--config.FIELD VALUE ...]`."""
-    from mjx_peg.cli import UsageError
+    from mjx_peg.cli import UsageError, parse_dataclass_args
     from train.run import TrainingError, run_training
+    from train.run_dir import RunDirInUseError, new_run_dir
 
     preset, rest = _split_preset(argv)
-    command = tyro.cli(
+    command = parse_dataclass_args(
         TrainCommand,
-        args=rest,
+        rest,
         default=TrainCommand(config=PRESETS[preset]),
         prog="mjx-peg train",
-        description="Train a Double DQN policy. Presets: " + ", ".join(PRESETS),
+        description="Train a Double DQN policy. Presets: " + ", ".join(PRESETS) + " (default: cpu).",
     )
-    from train.run_dir import RunDirInUseError
-
+    if command is None:
+        return 0
+    if command.resume and command.run_dir is None:
+        raise UsageError("--resume: needs --run-dir, the run to continue")
+    if command.stop_after_epochs is not None and command.stop_after_epochs < 1:
+        raise UsageError(f"--stop-after-epochs: must be at least 1, got {command.stop_after_epochs}")
+    run_dir = command.run_dir or str(new_run_dir(preset))
     configured = any(a.startswith(("--config", "--preset")) for a in argv)
     if command.resume and configured:
-        _check_resume_config(command.config, command.run_dir)
+        _check_resume_config(command.config, run_dir)
     try:
-        result = run_training(command.config, command.run_dir, resume=command.resume, random_baseline=True)
+        result = run_training(
+            command.config,
+            run_dir,
+            resume=command.resume,
+            random_baseline=True,
+            stop_after_epochs=command.stop_after_epochs,
+        )
     except (FileExistsError, FileNotFoundError, RunDirInUseError, MemoryError) as error:
         raise UsageError(str(error)) from None
     except TrainingError as error:
         print(f"mjx-peg train: {error}", file=sys.stderr)
         return 1
+    _print_result(result)
+    return 0
+
+
+def _print_result(result) -> None:
+    """The run's end: its final evaluation beside the random policy's, and where its policies are."""
+    from train.checkpoint import POLICY_FILE
     from train.logs import format_eval_table
 
     print(f"\nrun {result.run_dir}: {result.epochs} epochs, {result.env_steps} env steps, {result.wall_seconds:.0f} s")
     if result.final_eval:
-        print("greedy policy (final evaluation):")
+        episodes = result.final_eval["episodes"]
+        print(f"greedy policy, final evaluation ({episodes} fresh episodes):")
         print(format_eval_table(result.final_eval))
         print(f"random policy success rate: {result.random_success:.1%} ({result.random_episodes} episodes)")
-        print(f"greedy policy success rate: {result.final_eval['success_rate']:.1%}")
-    print(f"policy: {result.run_dir / 'policy'}")
-    return 0
+        print(f"greedy policy success rate: {result.final_eval['success_rate']:.1%} ({episodes} episodes)")
+    print(f"policy: {result.run_dir / 'policy'} (the last evaluated)")
+    best = result.run_dir / "best_policy" / POLICY_FILE
+    if best.is_file():
+        import json
+
+        metadata = json.loads(best.read_text())["metadata"]
+        print(
+            f"best policy: {best.parent} (epoch {metadata['epoch']}, {metadata['success_rate']:.1%}; "
+            "what `mjx-peg eval` grades)"
+        )
 
 
 def _flat(tree: dict, prefix: str = "") -> dict:
@@ -128,17 +160,30 @@ def _check_resume_config(config: TrainConfig, run_dir: str) -> None:
 
 def eval_main(argv: list[str]) -> int:
     """`mjx-peg eval CHECKPOINT [--episodes N] [--seed S]`: prints the evaluation table."""
-
-    from train.checkpoint import load_policy
+    from mjx_peg.cli import parse_dataclass_args
+    from train.checkpoint import load_policy, policy_folder
     from train.evaluate import evaluate_policy
     from train.logs import format_eval_table
 
-    command = tyro.cli(EvalCommand, args=argv, prog="mjx-peg eval")
+    command = parse_dataclass_args(EvalCommand, argv, prog="mjx-peg eval")
+    if command is None:
+        return 0
     if command.episodes <= 0:
         raise ValueError("--episodes: must be positive")
-    policy = load_policy(command.checkpoint)
-    evaluation = evaluate_policy(policy, episodes=command.episodes, seed=command.seed)
-    print(f"checkpoint {command.checkpoint}: {command.episodes} fresh episodes (seed {command.seed})")
+    folder = policy_folder(command.checkpoint)
+    policy = load_policy(folder)
+    print(f"policy: {policy.describe()}", flush=True)
+    evaluation = evaluate_policy(policy, episodes=command.episodes, seed=command.seed, progress=_eval_progress)
+    print(f"{command.episodes} fresh episodes (seed {command.seed}):")
     print(format_eval_table(evaluation.summary))
-    print(f"random policy success rate: {evaluation.random_success:.1%}")
+    print(f"random policy success rate: {evaluation.random_success:.1%} ({command.episodes} episodes)")
+    print(f"greedy policy success rate: {evaluation.summary['success_rate']:.1%} ({command.episodes} episodes)")
     return 0
+
+
+def _eval_progress(phase: str, seconds: float | None = None) -> None:
+    """One line per phase of `evaluate_policy`: its name as it starts, its seconds as it ends."""
+    if seconds is None:
+        print(f"{phase} ...", end=" ", flush=True)
+    else:
+        print(f"{seconds:.0f} s", flush=True)

@@ -11,6 +11,8 @@ import dataclasses
 import gzip
 import json
 import pathlib
+import time
+from collections.abc import Callable
 
 import jax
 import numpy as np
@@ -43,14 +45,35 @@ def evaluation_trainer(policy: Policy, **env_overrides) -> Trainer:
     return Trainer(config, devices=[jax.local_devices()[0]])
 
 
-def evaluate_policy(policy: Policy, episodes: int = 256, seed: int = 12345) -> Evaluation:
-    """The greedy policy on `episodes` fresh episodes (all start positions, random yaws)."""
+def evaluate_policy(
+    policy: Policy, episodes: int = 256, seed: int = 12345, progress: Callable[..., None] | None = None
+) -> Evaluation:
+    """The greedy policy on `episodes` fresh episodes (all start positions, random yaws), and
+    the random policy on as many.
+
+    `progress(phase)` is called as each phase starts and `progress(phase, seconds)` as it ends.
+    """
     if episodes <= 0:
         raise ValueError(f"episodes: must be positive, got {episodes}")
+    report = progress or (lambda *_: None)
+
+    def phase(name: str, run: Callable):
+        report(name)
+        tick = time.perf_counter()
+        value = run()
+        report(name, time.perf_counter() - tick)
+        return value
+
     trainer = evaluation_trainer(policy)
-    result = trainer.evaluate(policy.params, seed=seed, num_episodes=episodes)
+    result = phase(
+        f"greedy policy: compiling and running {episodes} episodes",
+        lambda: trainer.evaluate(policy.params, seed=seed, num_episodes=episodes),
+    )
     summary = eval_summary(result, policy.env_config.start_positions)
-    baseline = random_policy_success(trainer, seed, episodes, params=policy.params)
+    baseline = phase(
+        f"random policy: {episodes} episodes",
+        lambda: random_policy_success(trainer, seed, episodes, params=policy.params),
+    )
     return Evaluation(summary=summary, random_success=baseline, episodes=episodes, seed=seed)
 
 

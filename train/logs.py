@@ -104,6 +104,26 @@ def eval_summary(result, positions=(1, 2, 3)) -> dict:
     return summary
 
 
+EVAL_ROW_HEADER = (
+    f"{'epoch':>6} {'env steps':>10} {'steps/s':>8} {'loss':>7} {'greedy':>7} {'train':>6} "
+    f"{'length':>6} {'d mm':>5} {'angle':>5} {'time':>7}"
+)
+"""The header of the evaluation rows `mjx-peg train` prints (80 columns)."""
+
+
+def format_eval_row(
+    epoch: int, env_steps: int, rate: float, loss: float, summary: dict, train_success: float | None, seconds: float
+) -> str:
+    """One evaluation as a row under `EVAL_ROW_HEADER`; training success "-" where too few
+    episodes ended to mean something (`train_success` None)."""
+    train = "-" if train_success is None else f"{train_success:.0%}"
+    return (
+        f"{epoch:>6} {env_steps:>10} {rate:>8.0f} {loss:>7.4f} {summary['success_rate']:>7.1%} {train:>6} "
+        f"{summary['mean_length']:>6.1f} {summary['final_distance_mm']:>5.1f} {summary['final_angle_deg']:>5.1f} "
+        f"{seconds:>5.0f} s"
+    )
+
+
 def format_eval_table(summary: dict) -> str:
     """A fixed-width table of an evaluation summary."""
     header = f"{'position':>8} {'episodes':>8} {'success':>8} {'length':>7} {'return':>8} {'d (mm)':>7} {'angle':>6}"

@@ -15,14 +15,24 @@ import time
 
 import jax
 import numpy as np
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 
 from train.checkpoint import CONFIG_FILE, RunCheckpoints, config_to_dict, write_json_atomic
 from train.config import TrainConfig
-from train.logs import RunLog
+from train.logs import EVAL_ROW_HEADER, RunLog
 from train.loop import Trainer, random_policy_success
 from train.run_dir import RunLock, check_memory, set_aside_incomplete_run
 from train.run_evaluations import RunEvaluations
+
+MIN_TRAIN_EPISODES = 100
+"""Training success is shown over the last 200 finished episodes, once there are at least this many."""
 
 
 class TrainingError(RuntimeError):
@@ -135,40 +145,45 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
             raise FileNotFoundError(f"run dir {run_dir}: no complete checkpoint to resume from")
         if resume_epoch is not None:  # before minutes of compiling
             checkpoints.check_matches(resume_epoch, trainer.initial_shapes(), run_dir / CONFIG_FILE)
+        devices = trainer.mesh.devices.ravel()
+        print(
+            f"run folder {run_dir}: {config.num_envs} envs on {len(devices)} {jax.default_backend()} "
+            f"device(s); replay {trainer.replay.capacity} transitions, {replay_bytes / 2**20:.1f} MiB "
+            f"({memory})",
+            flush=True,
+        )
+        print(
+            f"{config.num_epochs} epochs of {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
+            f"gradient steps; greedy evaluation of {config.eval_envs} episodes every {config.eval_every} epochs",
+            flush=True,
+        )
+        print("compiling the training programs (init, collect, learn) ...", flush=True)
         compile_seconds = trainer.compile(config.eval_envs)  # the evaluation's goes on in a thread
         state = trainer.init()
         if resume_epoch is not None:
             state = checkpoints.restore(resume_epoch, trainer.abstract_state(state))
         log = RunLog(run_dir, resume_epoch)
-        print(
-            f"mjx-peg train: {config.num_envs} envs on {len(trainer.mesh.devices.ravel())} {jax.default_backend()} "
-            f"device(s); replay {trainer.replay.capacity} transitions x {trainer.replay.bytes_per_transition()} B "
-            f"= {replay_bytes / 2**20:.1f} MiB ({memory}); "
-            f"{config.num_epochs} epochs of {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
-            "gradient steps",
-            flush=True,
+        programs = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in dict(compile_seconds).items())
+        evaluation = (
+            "" if f"evaluate-{config.eval_envs}" in compile_seconds else "; the evaluation compiles as training starts"
         )
-        compiled = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in dict(compile_seconds).items())
-        print(
-            f"ready in {time.perf_counter() - started:.1f} s; compiling (threads): {compiled}"
-            + ("" if f"evaluate-{config.eval_envs}" in compile_seconds else "; the evaluation still compiling"),
-            flush=True,
-        )
+        print(f"compiled in {time.perf_counter() - started:.0f} s ({programs}){evaluation}", flush=True)
         last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
         epoch = int(state.epoch)
+        print(EVAL_ROW_HEADER, flush=True)
         with Progress(
             TextColumn("[bold]train"),
-            BarColumn(),
-            TextColumn("{task.completed}/{task.total} epochs"),
-            TextColumn("{task.fields[rate]:>8.0f} env-steps/s"),
-            TextColumn("success {task.fields[success]:>5.1%} (train) {task.fields[greedy]} (greedy)"),
+            BarColumn(bar_width=20),
+            MofNCompleteColumn(),
+            TextColumn("epochs {task.fields[rate]:>6.0f} steps/s"),
             TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
             disable=not progress,
         ) as bar:
-            task = bar.add_task("train", total=last_epoch, completed=epoch, rate=0.0, success=0.0, greedy="-")
+            task = bar.add_task("train", total=last_epoch, completed=epoch, rate=0.0)
 
-            def report(line: str, success_rate: float) -> None:
-                bar.update(task, greedy=f"{success_rate:.1%}")
+            def report(line: str) -> None:
                 bar.console.print(line, highlight=False)
 
             evaluations = RunEvaluations(trainer, run_dir, log, started, report)
@@ -269,7 +284,8 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
         rate = config.steps_per_epoch / (time.perf_counter() - tick)
         evaluations.run_ready()  # those that waited for their program, once it is compiled
         if epoch % config.eval_every == 0 or epoch == last_epoch:
-            evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch)
+            train_success = float(np.mean(recent_success)) if len(recent_success) >= MIN_TRAIN_EPISODES else None
+            evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch, train_success)
         checkpoint_due = epoch % config.checkpoint_every == 0 or epoch == last_epoch
         if checkpoint_due:
             # Every evaluation due up to this epoch is recorded before the checkpoint that a
@@ -279,5 +295,5 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
             last_epoch = epoch  # stop here
         if checkpoint_due or epoch == last_epoch:
             checkpoints.save(epoch, state)
-        bar.update(task, completed=epoch, rate=rate, success=float(np.mean(recent_success or [0])))
+        bar.update(task, completed=epoch, rate=rate)
     return last_epoch

@@ -6,6 +6,7 @@
 - `set_aside_incomplete_run`: a folder whose run never saved a complete checkpoint (killed in
   its first save, stopped by a NaN before one) cannot be resumed; a fresh run there moves the
   old files into `previous-<time>/` instead of refusing, so nothing is deleted.
+- `new_run_dir`: the default folder of a run, new for each run (`runs/<preset>-<time>`).
 - `check_memory`: the replay buffer's size against the memory the machine has free, before
   anything is allocated.
 """
@@ -19,6 +20,17 @@ import pathlib
 import time
 
 LOCK_FILE = ".lock"
+RUNS_ROOT = pathlib.Path("runs")
+
+
+def new_run_dir(preset: str, root: pathlib.Path = RUNS_ROOT) -> pathlib.Path:
+    """A fresh run folder, `runs/<preset>-<YYYYmmdd-HHMMSS>` (with -2, -3 ... if that one exists)."""
+    stem = f"{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+    candidate, n = root / stem, 1
+    while candidate.exists():
+        n += 1
+        candidate = root / f"{stem}-{n}"
+    return candidate
 
 
 class RunDirInUseError(RuntimeError):
@@ -111,7 +123,7 @@ def device_memory_bytes(device) -> int | None:
 
 
 def check_memory(replay_bytes: int, device) -> str:
-    """The replay's size against the memory it will live in; a line to print, or MemoryError.
+    """The replay's size against the memory it will live in: the memory (to print), or MemoryError.
 
     The replay lives on `device`: host memory for the CPU backend, the accelerator's otherwise.
     It is refused when it would take more than 90% of what is free there.
@@ -120,10 +132,10 @@ def check_memory(replay_bytes: int, device) -> str:
     free = available_memory_bytes() if on_host else device_memory_bytes(device)
     where = "free host memory" if on_host else f"{device.device_kind} memory"
     if free is None:
-        return f"replay {replay_bytes / 2**30:.2f} GiB ({where}: unknown)"
+        return f"{where}: unknown"
     if replay_bytes > 0.9 * free:
         raise MemoryError(
             f"buffer_size: the replay needs {replay_bytes / 2**30:.2f} GiB, and the {where} is "
             f"{free / 2**30:.2f} GiB; lower --config.buffer-size (or the frame size)"
         )
-    return f"replay {replay_bytes / 2**30:.2f} GiB of {free / 2**30:.1f} GiB {where}"
+    return f"{free / 2**30:.1f} GiB {where}"

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from train.checkpoint import POLICY_FILE, export_policy
-from train.logs import RunLog, eval_summary
+from train.logs import RunLog, eval_summary, format_eval_row
 from train.loop import Trainer
 
 BEST_POLICY_DIR = "best_policy"
@@ -44,13 +44,14 @@ class _Due:
     epsilon: float
     rate: float
     last_epoch: int
+    train_success: float | None
     params: dict
 
 
 class RunEvaluations:
     """The evaluations of one run (see the module docstring).
 
-    `report(line, success_rate)` receives each evaluation's console line as it is recorded.
+    `report(line)` receives each evaluation's console row (`train.logs.format_eval_row`) as it is recorded.
     """
 
     def __init__(
@@ -59,7 +60,7 @@ class RunEvaluations:
         run_dir: pathlib.Path,
         log: RunLog,
         started: float,
-        report: Callable[[str, float], None],
+        report: Callable[[str], None],
     ):
         self.trainer, self.config = trainer, trainer.config
         self.run_dir, self.log = run_dir, log
@@ -73,9 +74,12 @@ class RunEvaluations:
         """Evaluations that waited for the program while training went on."""
         self._waiting: list[_Due] = []
 
-    def due(self, state, loss: float, epsilon: float, rate: float, last_epoch: int) -> None:
+    def due(
+        self, state, loss: float, epsilon: float, rate: float, last_epoch: int, train_success: float | None = None
+    ) -> None:
         """An evaluation of `state` falls due: runs now, or waits for its program to compile
-        (never at `last_epoch`, where the run ends)."""
+        (never at `last_epoch`, where the run ends). `train_success`: the training episodes'
+        recent success rate (None: too few ended)."""
         epoch = int(state.epoch)
         wait = epoch < last_epoch and self.trainer.evaluation_compiling()
         params = jax.tree.map(jnp.copy, state.params) if wait else state.params
@@ -89,6 +93,7 @@ class RunEvaluations:
                 epsilon=epsilon,
                 rate=rate,
                 last_epoch=last_epoch,
+                train_success=train_success,
                 params=params,
             )
         )
@@ -124,9 +129,7 @@ class RunEvaluations:
             export_policy(self.run_dir / BEST_POLICY_DIR, due.params, cfg, metadata)
         self.reached_target |= summary["success_rate"] >= cfg.stop_at_success
         self.report(
-            f"epoch {due.epoch}/{due.last_epoch}: {due.env_steps} env steps, {due.rate:,.0f} env-steps/s, "
-            f"loss {due.loss:.4f}, greedy success {summary['success_rate']:.1%}, "
-            f"length {summary['mean_length']:.1f}, d {summary['final_distance_mm']:.1f} mm, "
-            f"angle {summary['final_angle_deg']:.1f} deg, {record['wall_seconds']:.0f} s",
-            summary["success_rate"],
+            format_eval_row(
+                due.epoch, due.env_steps, due.rate, due.loss, summary, due.train_success, record["wall_seconds"]
+            )
         )

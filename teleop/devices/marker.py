@@ -24,6 +24,7 @@ from pathlib import Path
 
 import cv2
 
+from mjx_peg.cli import ArgumentParser
 from teleop.devices.tracking import ArucoMarkerDetector, ArucoPoseTracker, ColorMarkerDetector, DepthMarkerTracker
 
 FORMAT = "mjx-peg controller"
@@ -198,7 +199,7 @@ class MarkerConfig:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="mjx-peg teleop marker",
         description="Write the ArUco marker to print (SVG, true size) and the controller file that describes it.",
     )

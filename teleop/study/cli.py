@@ -1,18 +1,21 @@
 """`mjx-peg study`: run the user study with a person, simulate it, report it.
 
-    mjx-peg study run --participant ID --condition manual|semi [--feedback on|off]
-                      [--device handheld|webcam|keyboard|scripted|simulated] [--study-dir DIR]
-                      [--repeats 9] [--checkpoint PATH] [--headless] [--record out.mp4] ...
-    mjx-peg study simulate --participants N --study-dir DIR [--repeats 9] [--feedback on|off|both]
+    mjx-peg study run --participant ID --condition manual|semi
+        [--device handheld|webcam|keyboard|scripted|simulated]
+        [--feedback on|off] [--study-dir DIR] [--repeats 9] [--checkpoint PATH]
+        [--headless] [--record out.mp4] ...
+    mjx-peg study simulate --participants N --study-dir DIR [--repeats 9]
+        [--feedback on|off|both]
     mjx-peg study report STUDY_DIR [--plot fig2b.png] [--json report.json]
 
-`run` guides one participant through the protocol (1 to 2, reset to region A, 2 to 3, reset,
-3 to 1; `--repeats` times) in the interactive runtime, with each leg's instruction printed and
-shown in the window (`teleop.window`: each leg starts when the participant presses Enter, and
-the summary stays on screen until the window is closed); `simulate` runs simulated
-participants (`teleop.study.operator_model`) headless; `report` prints Table 1 and saves Fig. 2(b). Results go to
-STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten. Bad input: exit status 2 with a
-one-line message naming it.
+`run` guides one participant through the protocol (1 to 2, reset to region A,
+2 to 3, reset, 3 to 1; `--repeats` times) in the interactive runtime: each leg's
+instruction is printed and shown in the window, each leg starts when the
+participant presses Enter, and the summary stays on screen until the window is
+closed. `simulate` runs simulated participants (`teleop.study.operator_model`)
+headless; `report` prints Table 1 and saves Fig. 2(b). Results go to
+STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten. Bad input: exit
+status 2 with a one-line message naming it.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import pathlib
 import sys
 import time
 
+from mjx_peg.cli import ArgumentParser
 from teleop.cli import add_hardware_arguments, make_device, marker_config
 
 DEFAULT_CHECKPOINT = pathlib.Path("checkpoints/ddqn-gpu")
@@ -36,13 +40,6 @@ def _usage_error(message: str):
     from mjx_peg.cli import UsageError
 
     return UsageError(message)
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that raises a one-line UsageError instead of printing usage and exiting."""
-
-    def error(self, message: str):
-        raise _usage_error(f"{self.prog.removeprefix('mjx-peg study ')}: {message}")
 
 
 def _load_policy(checkpoint: str | None):
@@ -67,11 +64,17 @@ def _load_policy(checkpoint: str | None):
 # study run
 # ---------------------------------------------------------------------------------------
 def _run_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mjx-peg study run", description="One participant, one condition, the whole protocol.")
+    parser = ArgumentParser(prog="mjx-peg study run", description="One participant, one condition, the whole protocol.")
     parser.add_argument("--participant", required=True, help="the participant's ID (letters, digits, _ - .)")
     parser.add_argument("--condition", required=True, choices=("manual", "semi"), help="manual or semi-autonomous")
     parser.add_argument("--feedback", choices=("on", "off"), default="off", help="semi: grasp pose shown at handover")
-    parser.add_argument("--device", choices=HARDWARE + SIMULATED_DEVICES, default="handheld", help="the input device")
+    parser.add_argument(
+        "--device",
+        choices=HARDWARE + SIMULATED_DEVICES,
+        default="handheld",
+        metavar="DEVICE",
+        help=f"the input device: {', '.join(HARDWARE + SIMULATED_DEVICES)} (default: handheld)",
+    )
     parser.add_argument("--study-dir", type=pathlib.Path, default=DEFAULT_STUDY_DIR, help="the study folder")
     parser.add_argument("--repeats", type=int, default=9, help="times the procedure is repeated (the paper: 9)")
     parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
@@ -289,7 +292,7 @@ def _make_device(args, model, mapping, clock, condition):
 # study simulate
 # ---------------------------------------------------------------------------------------
 def _simulate_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mjx-peg study simulate", description="Simulated participants, headless, on CPU.")
+    parser = ArgumentParser(prog="mjx-peg study simulate", description="Simulated participants, headless, on CPU.")
     parser.add_argument("--participants", type=int, required=True, help="how many simulated participants")
     parser.add_argument("--study-dir", type=pathlib.Path, required=True, help="the (simulated) study folder")
     parser.add_argument("--repeats", type=int, default=9, help="times the procedure is repeated (the paper: 9)")
@@ -337,7 +340,7 @@ def simulate_main(argv: list[str]) -> int:
 # study report
 # ---------------------------------------------------------------------------------------
 def _report_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mjx-peg study report", description="Table 1 and Fig. 2(b) of a study folder.")
+    parser = ArgumentParser(prog="mjx-peg study report", description="Table 1 and Fig. 2(b) of a study folder.")
     parser.add_argument("study_dir", type=pathlib.Path, help="the study folder")
     parser.add_argument("--plot", type=pathlib.Path, help="where to save Fig. 2(b) (default: STUDY_DIR/fig2b.png)")
     parser.add_argument("--no-plot", action="store_true", help="print the tables only")
@@ -372,7 +375,9 @@ def main(argv: list[str]) -> int:
         print(__doc__)
         return 0 if argv else 2
     if argv[0] not in COMMANDS:
-        raise _usage_error(f"unknown command {argv[0]!r}; choose one of {', '.join(COMMANDS)}")
+        raise _usage_error(
+            f"unknown command {argv[0]!r}; choose one of {', '.join(COMMANDS)} (see mjx-peg study --help)"
+        )
     try:
         return COMMANDS[argv[0]](argv[1:])
     except SystemExit as exit_:  # --help

@@ -384,7 +384,7 @@ def plot_fig2b(c: Correspondence, path: str | pathlib.Path, title: str) -> pathl
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        raise ValueError("--plot: needs matplotlib (pip install matplotlib)") from None
+        raise ValueError('--plot: needs matplotlib (pip install -e ".[plots]")') from None
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure = plt.figure(figsize=(11, 4.6))
