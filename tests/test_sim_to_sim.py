@@ -13,7 +13,7 @@ import textwrap
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CHECKPOINT = ROOT / "checkpoints" / "ddqn-gpu"  # the [checkpoint] issue's policy (97.5% greedy success)
+CHECKPOINT = ROOT / "checkpoints" / "ddqn-gpu"  # the shipped GPU policy (97.5% greedy success)
 EPISODES = 20
 
 SIM_TO_SIM_JOB = textwrap.dedent(

@@ -118,10 +118,8 @@ def _print_result(result) -> None:
         import json
 
         metadata = json.loads(best.read_text())["metadata"]
-        print(
-            f"best policy: {best.parent} (epoch {metadata['epoch']}, {metadata['success_rate']:.1%}; "
-            "what `mjx-peg eval` grades)"
-        )
+        print(f"best policy: {best.parent} (epoch {metadata['epoch']}, {metadata['success_rate']:.1%})")
+        print(f"evaluate it again: mjx-peg eval {result.run_dir}")
 
 
 def _flat(tree: dict, prefix: str = "") -> dict:

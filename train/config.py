@@ -212,8 +212,7 @@ PRESETS: dict[str, TrainConfig] = {
         eval_envs=256,
         checkpoint_every=50,
     ),
-    # One GPU at scale (docs/benchmarks.md, runs BT2 and BT3: 95% greedy success at 2.6M to
-    # 3.0M env steps, 62 s on one H100, compilation included). A buffer of 1M transitions held
+    # One GPU at scale (docs/benchmarks.md, training presets). A buffer of 1M transitions held
     # early exploration data and learned slower.
     "gpu": TrainConfig(
         # Mixed precision and space-to-depth convolutions: 0.625 against 1.225 ms per gradient

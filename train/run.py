@@ -146,28 +146,27 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         if resume_epoch is not None:  # before minutes of compiling
             checkpoints.check_matches(resume_epoch, trainer.initial_shapes(), run_dir / CONFIG_FILE)
         devices = trainer.mesh.devices.ravel()
-        print(
-            f"run folder {run_dir}: {config.num_envs} envs on {len(devices)} {jax.default_backend()} "
-            f"device(s); replay {trainer.replay.capacity} transitions, {replay_bytes / 2**20:.1f} MiB "
-            f"({memory})",
-            flush=True,
-        )
-        print(
-            f"{config.num_epochs} epochs of {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
-            f"gradient steps; greedy evaluation of {config.eval_envs} episodes every {config.eval_every} epochs",
-            flush=True,
-        )
-        print("compiling the training programs (init, collect, learn) ...", flush=True)
+        for line in (
+            f"mjx-peg train: run folder {run_dir}",
+            f"{config.num_envs} envs on {len(devices)} {jax.default_backend()} device(s)",
+            f"{config.num_epochs} epochs, each {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
+            "gradient steps",
+            f"replay: {trainer.replay.capacity} transitions, {replay_bytes / 2**20:.1f} MiB ({memory})",
+            f"greedy evaluation: {config.eval_envs} episodes every {config.eval_every} epochs",
+            "compiling the training programs (init, collect, learn) ...",
+        ):
+            print(line, flush=True)
         compile_seconds = trainer.compile(config.eval_envs)  # the evaluation's goes on in a thread
         state = trainer.init()
         if resume_epoch is not None:
             state = checkpoints.restore(resume_epoch, trainer.abstract_state(state))
         log = RunLog(run_dir, resume_epoch)
-        programs = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in dict(compile_seconds).items())
-        evaluation = (
-            "" if f"evaluate-{config.eval_envs}" in compile_seconds else "; the evaluation compiles as training starts"
-        )
-        print(f"compiled in {time.perf_counter() - started:.0f} s ({programs}){evaluation}", flush=True)
+        seconds = dict(compile_seconds)
+        tracing = seconds.pop("lower", 0.0)
+        programs = ", ".join(f"{name} {value:.0f} s" for name, value in seconds.items())
+        print(f"compiled in {time.perf_counter() - started:.0f} s ({programs}; tracing {tracing:.0f} s)", flush=True)
+        if f"evaluate-{config.eval_envs}" not in compile_seconds:
+            print("the evaluation's program compiles while training starts", flush=True)
         last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)
         epoch = int(state.epoch)
         print(EVAL_ROW_HEADER, flush=True)
