@@ -204,7 +204,7 @@ def run_main(argv: list[str]) -> int:
         if path is None:
             raise _usage_error("--checkpoint: semi-autonomous mode needs a policy (none under checkpoints/)")
         policy = load_policy(path)  # CheckpointError (a ValueError) names the path
-        print(f"policy: {policy.describe()}")
+        print(f"policy: {path}\n  {policy.describe()}")
     elif args.checkpoint:
         print("mjx-peg teleop: --mode manual ignores --checkpoint", file=sys.stderr)
     frame = (1.0, 0.0, 0.0, 0.0)

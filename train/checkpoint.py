@@ -229,14 +229,13 @@ class Policy:
     """The folder it was loaded from."""
 
     def describe(self) -> str:
-        """Where it is and what it is, in one line: folder, epoch, training-time success, frames."""
+        """What it is, in one line: its epoch and greedy success at training, its frames."""
         m, render = self.metadata, self.env_config.render
-        trained = ""
-        if "epoch" in m and "success_rate" in m:
-            trained = (
-                f" (epoch {m['epoch']}, {m['success_rate']:.1%} greedy success over {m.get('episodes', '?')} episodes)"
-            )
-        return f"{self.path}{trained}; {render.image_size}x{render.image_size}x{render.frame_stack} frames"
+        frames = f"{render.image_size}x{render.image_size}x{render.frame_stack} frames"
+        if "epoch" not in m or "success_rate" not in m:
+            return frames
+        episodes = m.get("episodes", "?")
+        return f"epoch {m['epoch']}, {m['success_rate']:.1%} greedy success over {episodes} episodes; {frames}"
 
     @property
     def network(self) -> QNetwork:

@@ -170,7 +170,7 @@ def eval_main(argv: list[str]) -> int:
         raise ValueError("--episodes: must be positive")
     folder = policy_folder(command.checkpoint)
     policy = load_policy(folder)
-    print(f"policy: {policy.describe()}", flush=True)
+    print(f"policy: {folder}\n  {policy.describe()}", flush=True)
     evaluation = evaluate_policy(policy, episodes=command.episodes, seed=command.seed, progress=_eval_progress)
     print(f"{command.episodes} fresh episodes (seed {command.seed}):")
     print(format_eval_table(evaluation.summary))
