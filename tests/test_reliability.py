@@ -238,10 +238,10 @@ def test_every_config_field_refuses_values_of_the_wrong_kind(cls, name, kind):
 
 
 def test_a_bad_config_value_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exit_:  # tyro's parser reports it, in its own box
-        main(["train", "--preset", "tiny", "--run-dir", str(tmp_path / "r"), "--config.learning-rate", "nan"])
-    assert exit_.value.code == 2
-    assert "learning_rate: must be a finite number, got nan" in capsys.readouterr().err
+    argv = ["train", "--preset", "tiny", "--run-dir", str(tmp_path / "r"), "--config.learning-rate", "nan"]
+    assert main(argv) == 2
+    line = _one_error_line(capsys, "mjx-peg train: ")
+    assert "learning_rate: must be a finite number, got nan" in line
     assert not (tmp_path / "r").exists()
 
 

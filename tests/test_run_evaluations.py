@@ -51,8 +51,9 @@ def test_an_evaluation_due_while_compiling_runs_later_on_its_own_params(tiny_con
         tiny_config.env.start_positions,
     )
     assert {k: records[0][k] for k in immediate} == json.loads(json.dumps(immediate))
-    line, success = lines[0]
-    assert line.startswith("epoch 2/4: ") and success == immediate["success_rate"]
+    (line,) = lines[0]  # the row under train.logs.EVAL_ROW_HEADER: epoch, env steps, ..., greedy success
+    assert line.split()[:2] == ["2", str(2 * tiny_config.steps_per_epoch)]
+    assert f"{immediate['success_rate']:.1%}" in line.split()
     assert evaluations.deferred == 1 and evaluations.summary["success_rate"] == records[1]["success_rate"]
     # The latest policy is the second evaluation's; the best, the first's unless the second beat it.
     best = load_policy(tmp_path / BEST_POLICY_DIR)
