@@ -407,4 +407,6 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    from mjx_peg.cli import main as cli_main
+
+    sys.exit(cli_main(["teleop", *sys.argv[1:]]))  # one-line errors, exit 2

@@ -333,7 +333,7 @@ def read_evals(run_dir):
     return records
 
 
-def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_run, tmp_path, capsys):
+def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_trainer, tiny_run, tmp_path, capsys):
     run_a, result_a = tiny_run
     assert result_a.epochs == tiny_config.num_epochs == 4
     # The run compiled its four programs ahead of time (Trainer.compile), and timed each.
@@ -343,8 +343,10 @@ def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_run, tmp
     first = run_training(tiny_config, run_b, progress=False, stop_after_epochs=2)
     assert first.epochs == 2 and RunCheckpoints(run_b, 2).latest_epoch() == 2
     printed = capsys.readouterr().out
-    # The replay's size line: frame bytes plus the per-step fields.
-    assert f"x {64 * 64 + 14} B" in printed
+    # The replay's size line: transitions of frame bytes plus the per-step fields.
+    assert tiny_trainer.replay.bytes_per_transition() == 64 * 64 + 14
+    mib = tiny_config.buffer_size * (64 * 64 + 14) / 2**20
+    assert f"replay: {tiny_config.buffer_size} transitions, {mib:.1f} MiB (" in printed
     # The config passed on resume is ignored: the run's own config.json is used.
     second = run_training(dataclasses.replace(tiny_config, seed=99), run_b, resume=True, progress=False)
     assert second.epochs == 4 and second.env_steps == result_a.env_steps
