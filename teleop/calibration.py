@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_peg.cli import ArgumentParser, UsageError
+from mjx_peg.cli import ArgumentParser
 from teleop.devices.base import Device, DeviceError
 from teleop.filters import quat_from_matrix, quat_multiply
 
@@ -482,9 +482,6 @@ def calibrate_main(
         args = parser.parse_args(argv)
     except SystemExit as exit_:  # --help
         return int(exit_.code or 0)
-    except UsageError as error:
-        print(f"calibrate: {error}", file=sys.stderr)
-        return 2
     try:
         if args.pairs is not None:
             camera_mm, scene_mm = load_point_pairs(args.pairs)

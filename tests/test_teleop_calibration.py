@@ -148,7 +148,12 @@ def test_calibrate_command_from_recorded_pairs(tmp_path, capsys):
     assert not (tmp_path / "x.json").exists()
     assert calibrate_main(["--pairs", str(tmp_path / "absent.csv"), "--out", str(out)]) == 2
     assert capsys.readouterr().err.strip().endswith("absent.csv not found")
-    assert calibrate_main(["--out", str(out)]) == 2  # neither --pairs nor --device
+    from mjx_peg.cli import main
+
+    assert main(["teleop", "calibrate", "--out", str(out)]) == 2  # neither --pairs nor --device
+    assert capsys.readouterr().err.strip() == (
+        "mjx-peg teleop: one of the arguments --pairs --device is required (see mjx-peg teleop calibrate --help)"
+    )
 
 
 class _TouchingHand(Device):

@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 import typing
+import warnings
 
 import numpy as np
 import pytest
@@ -51,19 +52,48 @@ def mode_colour(image: np.ndarray) -> str:
 class Program:
     """`mjx-peg teleop` running on the display, with its session log."""
 
+    WINDOW_TIMEOUT_S = 120.0
+
     def __init__(self, display: VirtualDisplay, folder: pathlib.Path, *args: str, device: str = "keyboard"):
         self.display = display
         self.folder = folder
         self.log = folder / "session.jsonl"
         self.stdout = folder / "stdout.txt"
-        argv = [sys.executable, "-m", "mjx_peg.cli", "teleop", "--device", device, "--log", str(self.log), *args]
+        self.argv = [sys.executable, "-m", "mjx_peg.cli", "teleop", "--device", device, "--log", str(self.log), *args]
+        self.window = self._launch()
+        if self.window is None:
+            # Once under CI's load the window did not appear within 120 s (cause unknown): the
+            # stacks of that try are reported as a warning, and the program starts once more.
+            stalled = self.output()
+            message = f"no window within {self.WINDOW_TIMEOUT_S:.0f} s; relaunched. The stalled try:\n{stalled}"
+            warnings.warn(message, stacklevel=2)
+            self.log.unlink(missing_ok=True)
+            self.window = self._launch()
+            if self.window is None:
+                raise AssertionError(f"no window, twice; the second try's output:\n{self.output()}")
+        self.shots: dict[str, np.ndarray] = {}
+
+    def _launch(self) -> str | None:
+        """Starts the program; its window's id, or None (the program killed after printing its
+        stacks) if no window appeared within `WINDOW_TIMEOUT_S`. A program that exits first fails."""
         self.launched = time.perf_counter()
         with self.stdout.open("w") as out:
             self.process = subprocess.Popen(
-                argv, cwd=ROOT, env=display.env(PYTHONFAULTHANDLER="1"), stdout=out, stderr=subprocess.STDOUT
+                self.argv, cwd=ROOT, env=self.display.env(PYTHONFAULTHANDLER="1"), stdout=out, stderr=subprocess.STDOUT
             )
-        self.window = display.find_window(TITLE, timeout_s=120)
-        self.shots: dict[str, np.ndarray] = {}
+        try:
+            alive = lambda: self.process.poll() is None  # noqa: E731
+            return self.display.find_window(TITLE, timeout_s=self.WINDOW_TIMEOUT_S, alive=alive)
+        except TimeoutError as error:
+            if self.process.poll() is not None:
+                raise AssertionError(f"{error} before its window opened; its output:\n{self.output()}") from None
+            self.process.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: the stacks go to its output
+            try:
+                self.process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+            return None
 
     def records(self) -> list[dict]:
         from teleop.session_log import read_log

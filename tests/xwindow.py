@@ -69,15 +69,16 @@ class VirtualDisplay:
             raise RuntimeError(f"{' '.join(args)}: {result.stderr.strip()}")
         return result.stdout
 
-    def find_window(self, name: str, timeout_s: float = 60.0) -> str:
-        """The id of the visible window whose title contains `name`, waiting for it to appear."""
+    def find_window(self, name: str, timeout_s: float = 60.0, alive=lambda: True) -> str:
+        """The id of the visible window whose title contains `name`, waiting for it to appear
+        (while `alive()`: the program that opens it still runs)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and alive():
             ids = self._run("xdotool", "search", "--onlyvisible", "--name", name, check=False).split()
             if ids:
                 return ids[0]
             time.sleep(0.1)
-        raise TimeoutError(f"no window named {name!r} within {timeout_s} s")
+        raise TimeoutError(f"no window named {name!r} within {timeout_s} s" if alive() else "the program exited")
 
     def key(self, window: str, *keys: str) -> None:
         """Presses and releases each key in turn (xdotool names: Return, Right, Page_Down, g ...)."""
