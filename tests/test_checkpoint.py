@@ -138,40 +138,47 @@ def test_kill_during_a_save_leaves_the_previous_checkpoint(tmp_path):
     child = subprocess.Popen(
         [sys.executable, "-c", SAVER, str(run_dir)], cwd=REPO, env=env, stdout=subprocess.PIPE, text=True
     )
+    folder, killed = run_dir / "checkpoints", None
     try:
-        started, durations = {}, []
+        # Kill while a save from the fourth on is seen in progress (orbax writes into
+        # "<epoch>.orbax-checkpoint-tmp" and renames it when complete); a save that completes
+        # before it is seen passes the turn to the next one.
         for line in child.stdout:
-            what, epoch, at = line.split()
-            if what == "saving":
-                started[int(epoch)] = float(at)
-                if int(epoch) == 4:
-                    # Kill halfway through this save (the two before it show how long one takes).
-                    time.sleep(0.5 * min(durations))
-                    child.send_signal(signal.SIGKILL)
+            what, epoch, _ = line.split()
+            if what != "saving" or int(epoch) < 4:
+                continue
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and killed is None:
+                names = {p.name for p in folder.iterdir()} if folder.is_dir() else set()
+                if epoch in names:
                     break
-            else:
-                durations.append(float(at) - started[int(epoch)])
+                if f"{epoch}.orbax-checkpoint-tmp" in names:
+                    child.send_signal(signal.SIGKILL)
+                    killed = int(epoch)
+                time.sleep(0.001)
+            if killed is not None or int(epoch) > 40:
+                break
         child.wait(timeout=60)
     finally:
         if child.poll() is None:
             child.kill()
+    assert killed is not None, "no save was seen in progress"
     assert child.returncode == -signal.SIGKILL
-    entries = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
-    assert "4" not in entries and "3" in entries, entries  # killed before save 4 was finalized
-    assert any(name.startswith("4") for name in entries), f"the kill missed save 4: {entries}"
+    entries = sorted(p.name for p in folder.iterdir())
+    assert str(killed) not in entries and str(killed - 1) in entries, entries  # killed before it was finalized
 
     checkpoints = RunCheckpoints(run_dir, keep=2)
-    assert checkpoints.latest_epoch() == 3
+    assert checkpoints.latest_epoch() == killed - 1
     device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
     abstract = {
         "big": jax.ShapeDtypeStruct((8_000_000,), jnp.float32, sharding=device),
         "epoch": jax.ShapeDtypeStruct((), jnp.int32, sharding=device),
         "empty": jax.ShapeDtypeStruct((0, 3), jnp.float32, sharding=device),
     }
-    restored = checkpoints.restore(3, abstract)
+    restored = checkpoints.restore(killed - 1, abstract)
     checkpoints.close()
-    assert int(restored["epoch"]) == 3 and restored["empty"].shape == (0, 3)
-    np.testing.assert_array_equal(np.asarray(restored["big"][::100_000]), 3.0)
+    assert int(restored["epoch"]) == killed - 1 and restored["empty"].shape == (0, 3)
+    np.testing.assert_array_equal(np.asarray(restored["big"][::100_000]), float(killed - 1))
 
 
 @pytest.mark.parametrize("snapshot_on_device", [False, True], ids=["copy-to-host", "snapshot-on-device"])
