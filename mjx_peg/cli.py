@@ -61,10 +61,8 @@ def parse_dataclass_args(cls, argv: list[str], *, prog: str, description: str | 
 def _boxed_message(text: str) -> str:
     """The message inside tyro's error box (its title row, then the message; drawn in Unicode
     or ASCII, depending on the stream)."""
-    rows = [line.strip().strip("│|╭╮╰╯+").strip() for line in text.splitlines()]
-    rows = [row.strip("─- ") if set(row) <= set("─- ") else row for row in rows]
-    rows = [row.strip("─- ") for row in rows if row.strip("─- ")]
-    rows = [row for row in rows if not row.startswith(("For full helptext", "mjx-peg ", "python3 -m "))]
+    rows = [line.strip().strip("│|╭╮╰╯+").strip("─- ") for line in text.splitlines()]
+    rows = [row for row in rows if row and not row.startswith(("For full helptext", "mjx-peg ", "python3 -m "))]
     if len(rows) < 2:
         return text.strip() or "bad arguments"
     message = rows[1]  # rows[0] is the box's title
