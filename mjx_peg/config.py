@@ -87,6 +87,9 @@ class RenderConfig:
         _require(self.frame_stack >= 1, "frame_stack", "must be at least 1")
 
 
+INSTRUMENTS = ("servo", "kinematic")
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """The coarse-control MDP of the paper, as DESIGN.md fixes it."""
@@ -113,6 +116,13 @@ class EnvConfig:
     """Episodes are truncated after this many steps."""
     substeps: int = 10
     """Physics steps (of the scene's timestep, 2 ms) per action."""
+    instrument: str = "servo"
+    """How the MJX env moves the instrument to its setpoint: "servo" (the scene's position
+    servos, `substeps` physics steps per action) or "kinematic" (the setpoint written to the
+    tool's joints, poses from `mjx.kinematics`: a position-controlled instrument that reaches
+    its setpoint within the action, as a dVRK arm in Cartesian position mode). The coarse task
+    touches nothing, so both reach the same poses up to the servo's lag (under 0.5 mm); the
+    MuJoCo (C) env and the interactive runtime always run the servos."""
     contacts: bool = False
     """Simulate contacts in the training env. Off: the tool never touches anything at its
     fixed height, and without contacts or gravity the free ring stays where reset put it."""
@@ -135,4 +145,10 @@ class EnvConfig:
         _require(0 < self.success_angle_deg <= 90, "success_angle_deg", "must be in (0, 90]")
         _require(self.max_steps >= 1, "max_steps", "must be at least 1")
         _require(self.substeps >= 1, "substeps", "must be at least 1")
+        _require(self.instrument in INSTRUMENTS, "instrument", f"{self.instrument!r}: choose one of {INSTRUMENTS}")
+        _require(
+            not (self.contacts and self.instrument == "kinematic"),
+            "instrument",
+            '"kinematic" moves the tool through whatever it meets; contacts need "servo"',
+        )
         _require(isinstance(self.render, RenderConfig), "render", "must be a RenderConfig")

@@ -74,7 +74,12 @@ class InstrumentDimensions:
     """Opening of each jaw (about its hinge) during coarse control."""
     jaw_range_deg: tuple[float, float] = (-12.0, 35.0)
     """Joint range of each jaw: negative closes past parallel, which lets the jaws squeeze."""
-    roll_range_deg: tuple[float, float] = (-120.0, 120.0)
+    roll_range_deg: tuple[float, float] = (-270.0, 270.0)
+    """Joint range of the roll. The jaws look the same every 180 degrees, so a frame cannot tell
+    a roll near a narrow limit from the one 180 degrees away, which can still turn: with
+    +-120, a third of a CPU-trained policy's failed episodes pushed against the limit, frame
+    after frame. Starting within +-90, the nearest grasp angle is never more than 90 degrees
+    away, and a limit 180 degrees beyond that is out of a policy's way."""
     wrist_range_deg: tuple[float, float] = (-60.0, 60.0)
     mass_g: float = 60.0
 

@@ -21,7 +21,7 @@ from mjx_peg import scene as scene_lib
 from mjx_peg.config import EnvConfig
 from mjx_peg.dimensions import scene_dimensions
 from mjx_peg.renderer import Renderer, geom_poses
-from mjx_peg.task import NUM_ACTIONS, action_table, grasp_errors, paper_reward
+from mjx_peg.task import NUM_ACTIONS, action_table, grasp_errors, grasp_offset, paper_reward
 
 _MM = 1e-3
 
@@ -204,11 +204,20 @@ class PegTransferEnv:
 
     def measure_grasp(self, data) -> tuple[jax.Array, jax.Array, jax.Array]:
         """d (mm), the angle error (degrees) and the index of the wall they refer to."""
+        return grasp_errors(*self._grasp_inputs(data))
+
+    def grasp_offset(self, data) -> tuple[jax.Array, jax.Array]:
+        """Tip minus grasp point (mm, (2,)) and the signed angle error (degrees, in [-90, 90))
+        of one mjx.Data or MjData (`mjx_peg.task.grasp_offset`)."""
+        offset, signed, _ = grasp_offset(*self._grasp_inputs(data))
+        return offset, signed
+
+    def _grasp_inputs(self, data):
         site_xpos = jnp.asarray(data.site_xpos)[self._tip_site]
         site_xmat = jnp.asarray(data.site_xmat).reshape(-1, 3, 3)[self._tip_site]
         ring_xpos = jnp.asarray(data.xpos)[self._ring_body]
         ring_xmat = jnp.asarray(data.xmat).reshape(-1, 3, 3)[self._ring_body]
-        return grasp_errors(
+        return (
             site_xpos[:2] / _MM,
             site_xmat[:2, 0],
             ring_xpos[:2] / _MM,
@@ -306,9 +315,13 @@ class PegTransferEnv:
         return jnp.clip(setpoint + step, self._setpoint_low, self._setpoint_high)
 
     def _advance(self, state: State, action):
-        """Applies one action: new setpoint, physics substeps."""
+        """Applies one action: new setpoint, then physics substeps (servo) or poses (kinematic)."""
         setpoint = self.next_setpoint(state.setpoint, action)
         data = state.data.replace(ctrl=self.ctrl_for(setpoint, self._jaw_open))
+        if self.config.instrument == "kinematic":
+            tool = jnp.stack([setpoint[0], setpoint[1], jnp.asarray(self._tip_height), setpoint[2], 0.0, 0.0])
+            data = data.replace(qpos=data.qpos.at[self._tool_qpos].set(tool))
+            return mjx.kinematics(self.mjx_model, data), setpoint
 
         def substep(data, _):
             return mjx.step(self.mjx_model, data), None

@@ -162,7 +162,8 @@ class MujocoPegTransferEnv:
         if contacts is not None and not isinstance(contacts, bool):
             raise ValueError(f"contacts: must be True, False or None, got {contacts!r}")
         self.contacts = config.contacts if contacts is None else contacts
-        self.config = dataclasses.replace(config, contacts=self.contacts)
+        # MuJoCo (C) always moves the instrument with its servos, whatever the training model.
+        self.config = dataclasses.replace(config, contacts=self.contacts, instrument="servo")
         self._task = _compiled_task(_static_config(config))
         self.mjx_env = self._task.env
         if self.contacts:

@@ -87,3 +87,20 @@ def grasp_errors(tip_xy_mm, jaw_axis_xy, ring_xy_mm, ring_rot_xy, side_midpoints
     delta = jnp.mod(jaw_angle - normal_angle, jnp.pi)  # in [0, pi)
     angle_error = jnp.degrees(jnp.minimum(delta, jnp.pi - delta))
     return distances[side], angle_error, side
+
+
+def grasp_offset(tip_xy_mm, jaw_axis_xy, ring_xy_mm, ring_rot_xy, side_midpoints_mm, side_normals):
+    """Where the grasp point is from the tool tip, and which way the jaws must turn.
+
+    The same wall as `grasp_errors` (the one whose midpoint is closest to the tip), with the
+    same arguments. Returns (tip - grasp point in mm, (2,); the signed angle from the wall's
+    outward normal to the jaws' opening axis, modulo 180, in degrees in [-90, 90); the wall's
+    index): the norm of the first is d, the absolute value of the second the angle error.
+    """
+    midpoints = ring_xy_mm + side_midpoints_mm @ ring_rot_xy.T
+    normals = side_normals @ ring_rot_xy.T
+    side = jnp.argmin(jnp.linalg.norm(midpoints - tip_xy_mm, axis=-1))
+    normal = normals[side]
+    delta = jnp.arctan2(jaw_axis_xy[1], jaw_axis_xy[0]) - jnp.arctan2(normal[1], normal[0])
+    signed = jnp.mod(delta + jnp.pi / 2, jnp.pi) - jnp.pi / 2
+    return tip_xy_mm - midpoints[side], jnp.degrees(signed), side

@@ -27,6 +27,8 @@ from mjx_peg import EnvConfig, RenderConfig
         ("max_steps", {"max_steps": 0}),
         ("max_steps", {"max_steps": -100}),
         ("substeps", {"substeps": 0}),
+        ("instrument", {"instrument": "teleport"}),
+        ("instrument", {"instrument": "kinematic", "contacts": True}),
         ("render", {"render": {"image_size": 64}}),
     ],
 )
@@ -73,6 +75,7 @@ def test_invalid_render_config_names_field(field, kwargs):
         {"d_threshold_mm": 0.0},
         {"success_angle_deg": 90.0, "success_distance_mm": 0.1},
         {"max_steps": 1, "substeps": 1},
+        {"instrument": "kinematic"},
         {"scene_file": "/nowhere/scene.xml"},  # checked when the env loads it, not here
         {"render": RenderConfig(image_size=32, frame_stack=1, supersample=1)},
     ],

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_peg import NUM_ACTIONS, paper_reward, scene
+from mjx_peg import NUM_ACTIONS, EnvConfig, make_env, paper_reward, scene
 from mjx_peg.dimensions import scene_dimensions
 
 _MM = 1e-3
@@ -276,7 +276,8 @@ def test_workspace_clamps(env, jit_step, start):
     low, high = (bound * to_mm_deg for bound in setpoint_bounds(env))  # mm, mm, degrees
     overshoot = 0.005 * np.asarray(env.actions[26], np.float64)  # servo overshoot: under 0.5% of a step
     state = start
-    for action, steps in ((26, 20), (0, 25)):
+    # Enough steps for the roll to cross its whole range (+-270 degrees, 10 per step) each way.
+    for action, steps in ((26, 38), (0, 58)):
         for _ in range(steps):
             state = jit_step(state, act(action))
             setpoint = np.asarray(state.setpoint, np.float64) * to_mm_deg
@@ -288,7 +289,7 @@ def test_workspace_clamps(env, jit_step, start):
         bound = high if action == 26 else low
         np.testing.assert_allclose(setpoint, bound, atol=1e-3)
         np.testing.assert_allclose(pose, bound, atol=0.05)
-    assert int(state.step_count) == 45
+    assert int(state.step_count) == 96
 
 
 def test_roll_changes_angle_error(env, jit_step, start):
@@ -490,3 +491,44 @@ def test_no_retrace(jit_reset, jit_step, jit_forward):
         if not hasattr(function, "_cache_size"):
             pytest.skip("this jax version does not expose a jitted function's cache size")
         assert function._cache_size() <= 1
+
+
+# ----------------------------------------------------------------------------------------
+# The kinematic instrument (EnvConfig.instrument="kinematic") against the servos
+# ----------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def kinematic_env():
+    return make_env(EnvConfig(instrument="kinematic"))
+
+
+def test_kinematic_instrument_reaches_its_setpoint_exactly(kinematic_env):
+    step = jax.jit(kinematic_env._step)
+    state = jax.jit(kinematic_env.reset)(jax.random.key(3))
+    for action in (0, 26, 14, 19):
+        state = step(state, act(action))
+        tip = tip_mm(kinematic_env, state)
+        np.testing.assert_allclose(tip[:2], np.asarray(state.setpoint[:2]) / _MM, atol=1e-3)
+        assert tip[2] == pytest.approx(LAYOUT.tip_height, abs=1e-3)
+        roll = float(state.data.qpos[qpos_index(kinematic_env, "roll")])
+        assert roll == pytest.approx(float(state.setpoint[2]), abs=1e-6)
+
+
+def test_kinematic_instrument_follows_the_servo_episodes(env, jit_reset, jit_step, kinematic_env):
+    """Random episodes on both models: d and the angle within the servo's lag, the same
+    episode ends, nearly the same pixels (only the tool's outline moves by its lag)."""
+    kinematic_step = jax.jit(kinematic_env._step)
+    rng = np.random.default_rng(0)
+    distance_gap, angle_gap, equal_pixels = 0.0, 0.0, []
+    for seed in range(4):
+        servo = kinematic = jit_reset(jax.random.key(seed))
+        for action in rng.integers(0, NUM_ACTIONS, 25):
+            servo, kinematic = jit_step(servo, act(action)), kinematic_step(kinematic, act(action))
+            distance_gap = max(distance_gap, abs(float(servo.distance_mm) - float(kinematic.distance_mm)))
+            angle_gap = max(angle_gap, abs(float(servo.angle_error_deg) - float(kinematic.angle_error_deg)))
+            equal_pixels.append(np.mean(np.asarray(servo.obs) == np.asarray(kinematic.obs)))
+            assert bool(servo.terminated) == bool(kinematic.terminated)
+            assert bool(servo.truncated) == bool(kinematic.truncated)
+            np.testing.assert_array_equal(np.asarray(servo.setpoint), np.asarray(kinematic.setpoint))
+    assert 0.0 < distance_gap < SERVO_LAG_MM, distance_gap
+    assert angle_gap < 0.5, angle_gap  # degrees
+    assert np.mean(equal_pixels) > 0.97, np.mean(equal_pixels)

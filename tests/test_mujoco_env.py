@@ -157,6 +157,16 @@ def test_contacts_follow_the_config_by_default(cenv):
     assert MujocoPegTransferEnv(EnvConfig(), contacts=True).model.opt.disableflags == 0
 
 
+def test_a_policy_trained_on_the_kinematic_instrument_runs_on_the_servos_with_contacts():
+    """MuJoCo (C) always runs the servos: a kinematic training config is played with contacts
+    (as `train.sim_to_sim` and the runtime do), not refused."""
+    full = MujocoPegTransferEnv(EnvConfig(instrument="kinematic"), contacts=True)
+    assert full.contacts and full.config.instrument == "servo" and full.model.opt.disableflags == 0
+    full.reset(seed=0)
+    obs, reward, _, truncated, _ = full.step(26)
+    assert obs.shape == (64, 64, 4) and np.isfinite(reward) and not truncated
+
+
 def test_full_physics_keeps_the_ring_on_its_peg():
     env = MujocoPegTransferEnv(EnvConfig(), contacts=True)
     obs, info = env.reset(seed=3)

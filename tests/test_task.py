@@ -13,7 +13,7 @@ import pytest
 
 from mjx_peg import NUM_ACTIONS, action_table, paper_reward
 from mjx_peg.dimensions import RingDimensions
-from mjx_peg.task import D_THRESHOLD_MM, grasp_errors, ring_sides
+from mjx_peg.task import D_THRESHOLD_MM, grasp_errors, grasp_offset, ring_sides
 
 
 # ----------------------------------------------------------------------------------------
@@ -293,3 +293,24 @@ def test_grasp_errors_under_jit_and_vmap():
     np.testing.assert_allclose(np.asarray(d), [5.0, math.hypot(2.0, 2.0), 2.0], atol=1e-4)
     np.testing.assert_allclose(np.asarray(angle), [30.0, 60.0, 30.0], atol=1e-3)
     np.testing.assert_array_equal(np.asarray(side), [0, 1, 2])
+
+
+def test_grasp_offset_is_the_signed_form_of_the_grasp_errors():
+    """Random tips, jaws and rings: |offset| is d, |signed angle| the angle error, the same wall;
+    the sign says which way the jaws must turn (turning by minus it zeroes the error)."""
+    midpoints, normals = ring_sides(RingDimensions())
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        tip, ring = rng.uniform(-40, 40, 2), rng.uniform(-10, 10, 2)
+        jaw, yaw = rng.uniform(-np.pi, np.pi, 2)
+        rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        axis = np.array([np.cos(jaw), np.sin(jaw)])
+        d, angle, side = grasp_errors(tip, axis, ring, rot, midpoints, normals)
+        offset, signed, side_2 = grasp_offset(tip, axis, ring, rot, midpoints, normals)
+        assert int(side) == int(side_2)
+        assert float(np.linalg.norm(offset)) == pytest.approx(float(d), abs=1e-4)
+        assert abs(float(signed)) == pytest.approx(float(angle), abs=1e-3)
+        assert -90.0 <= float(signed) < 90.0
+        turned = jaw - np.radians(float(signed))
+        _, corrected, _ = grasp_errors(tip, np.array([np.cos(turned), np.sin(turned)]), ring, rot, midpoints, normals)
+        assert float(corrected) == pytest.approx(0.0, abs=1e-3)

@@ -35,7 +35,7 @@
       <joint name="tool_y" type="slide" axis="0 1 0" range="-0.04 0.04" armature="0.02"/>
       <joint name="tool_z" type="slide" axis="0 0 1" range="0 0.08" armature="0.02"/>
       <body name="shaft" gravcomp="1">
-        <joint name="roll" type="hinge" axis="0 0 1" range="-2.0944 2.0944" armature="1e-4"/>
+        <joint name="roll" type="hinge" axis="0 0 1" range="-4.71239 4.71239" armature="1e-4"/>
         <geom name="shaft" type="cylinder" size="0.0025 0.03" pos="0 0 0.039" mass="0.048" material="shaft" contype="4" conaffinity="2"/>
         <body name="wrist" pos="0 0 0.009" gravcomp="1">
           <joint name="wrist_pitch" type="hinge" axis="1 0 0" range="-1.0472 1.0472" armature="1e-4"/>
