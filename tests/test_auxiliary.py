@@ -5,7 +5,9 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
+from mjx_peg import scene
 from train.auxiliary import AUX_SIZE, auxiliary_targets
 from train.config import NetworkConfig
 from train.networks import AUX_HEAD, QNetwork, without_aux_head
@@ -31,6 +33,19 @@ def test_targets_by_hand_for_batched_and_single_states(env, jit_batch_reset_step
             float(states.distance_mm[k]) / 30.0,
             float(states.angle_error_deg[k]) / 90.0,
         ]
+        # The grasp point: the wall midpoint (read from the MJCF) closest to the tip.
+        m = env.mj_model
+        walls = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(scene.RING_BODY).id]
+        rotation = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+        midpoints = qpos[ring : ring + 2] + m.geom_pos[walls, :2] @ rotation.T
+        side = int(np.argmin(np.linalg.norm(midpoints - (x, y), axis=-1)))
+        wall_quat = np.asarray(m.geom_quat[walls[side]], np.float64)
+        normal_yaw = yaw + 2 * math.atan2(wall_quat[3], wall_quat[0])  # the walls turn about z only
+        jaws = np.asarray(states.data.site_xmat[k, m.site(scene.TIP_SITE).id]).reshape(3, 3)[:2, 0]
+        signed = math.atan2(jaws[1], jaws[0]) - normal_yaw
+        expected += [*((x, y) - midpoints[side]) / 0.03, math.cos(2 * signed), math.sin(2 * signed)]
+        angle_error = math.degrees(abs(math.remainder(signed, math.pi)))
+        assert angle_error == pytest.approx(float(states.angle_error_deg[k]), abs=1e-2)
         np.testing.assert_allclose(targets[k], expected, rtol=1e-4, atol=1e-4)
     one = jax.tree.map(lambda x: x[2], states)
     np.testing.assert_allclose(np.asarray(auxiliary_targets(env, one)), targets[2], rtol=1e-6, atol=1e-6)
@@ -42,7 +57,9 @@ def test_shifting_the_whole_scene_leaves_the_offset_targets_alone(env, jit_reset
     shift = jnp.array([0.004, -0.003])
     qpos = state.data.qpos.at[ring : ring + 2].add(shift).at[tool[:2]].add(shift)
     moved = state.replace(data=jit_forward(state.data.replace(qpos=qpos)), setpoint=state.setpoint.at[:2].add(shift))
-    np.testing.assert_allclose(auxiliary_targets(env, moved)[:6], auxiliary_targets(env, state)[:6], atol=1e-5)
+    moved_targets, targets = np.asarray(auxiliary_targets(env, moved)), np.asarray(auxiliary_targets(env, state))
+    shift_free = np.r_[0:6, 8:12]  # d and the angle error are the state's fields, not recomputed here
+    np.testing.assert_allclose(moved_targets[shift_free], targets[shift_free], atol=1e-4)
 
 
 def test_the_auxiliary_head_is_dropped_for_acting():

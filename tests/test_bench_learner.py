@@ -1,10 +1,12 @@
 """`mjx-peg bench learner`: one epoch's gradient steps timed per network variant."""
 
+import dataclasses
 import json
 
 import pytest
 
 from mjx_peg import cli
+from train.bench_learner import time_learner
 from train.config import PRESETS
 from train.networks import forward_flops
 
@@ -46,3 +48,11 @@ def test_tiny_preset_times_each_variant(tmp_path, capsys):
 def test_bad_arguments_exit_2(argv, message, capsys):
     assert cli.main(["bench", "learner", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_preset_with_the_auxiliary_loss_is_timed_with_its_head():
+    """The `cpu` preset trains an auxiliary head: the timed gradient steps include it."""
+
+    config = dataclasses.replace(PRESETS["tiny"], aux_weight=1.0)
+    result = time_learner(config, repeats=1)
+    assert result["loss_finite"] and result["ms_per_gradient_step"] > 0

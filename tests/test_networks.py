@@ -82,6 +82,29 @@ def test_dueling_head_splits_value_and_advantage():
     np.testing.assert_allclose(q.mean(axis=-1), value[:, 0], rtol=1e-5, atol=1e-5)
 
 
+def test_global_pool_reads_a_feature_wherever_it_is():
+    """The dense layer's extra inputs are each channel's maximum over the image: a bright dot
+    moved across a dark image changes the flattened map but not these."""
+    config = NetworkConfig(conv_features=(4, 4), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=8, global_pool=True)
+    network = QNetwork(config, 27)
+    frames = np.zeros((2, 32, 32, 4), np.uint8)
+    frames[0, 8:10, 8:10], frames[1, 20:22, 20:22] = 255, 255  # the same dot, elsewhere (same stride phase)
+    params = network.init(jax.random.PRNGKey(6), frames)
+    # 32 -> 15 -> 7: a 7x7x4 map flattened, plus 4 maxima.
+    assert params["params"]["Dense_0"]["kernel"].shape == (7 * 7 * 4 + 4, 8)
+    hidden = network.apply(params, frames, capture_intermediates=True, mutable=["intermediates"])[1]
+    conv = jax.nn.relu(hidden["intermediates"]["Conv_1"]["__call__"][0])
+    pooled = conv.max(axis=(1, 2))
+    np.testing.assert_allclose(pooled[0], pooled[1], rtol=1e-6)
+    assert not np.allclose(conv[0], conv[1])
+    dense = hidden["intermediates"]["Dense_0"]["__call__"][0]
+    kernel, bias = params["params"]["Dense_0"]["kernel"], params["params"]["Dense_0"]["bias"]
+    inputs = jnp.concatenate([conv.reshape(2, -1), pooled], axis=-1)
+    np.testing.assert_allclose(dense, inputs @ kernel + bias, rtol=1e-5, atol=1e-6)
+    flops = forward_flops(config, 32, 4, 27)
+    assert flops - forward_flops(dataclasses.replace(config, global_pool=False), 32, 4, 27) == 2 * 4 * 8
+
+
 def test_layer_norm_makes_the_initial_network_blind_to_brightness():
     # At initialisation the biases are zero, so with LayerNorm after each layer halving every
     # pixel changes nothing; without it the values halve too.

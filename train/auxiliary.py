@@ -4,7 +4,8 @@ An optional second loss (`TrainConfig.aux_weight`) trains a linear head on the Q
 hidden layer to predict, from the frame stack, the quantities that decide the coarse task: the
 tool tip's offset from the ring's centre, the jaws' roll and the ring's yaw (as angles of their
 symmetries: the jaws are symmetric every 180 degrees, the triangle every 120), d and the angle
-error. The environment knows them; the policy never sees them, it still acts on pixels alone.
+error, and the tip's offset from the grasp point and the signed angle error (which way to go,
+which way to turn). The environment knows them; the policy never sees them, it still acts on pixels alone.
 All of them are unchanged by a shift of the whole image, so DrQ's random shift keeps them true.
 """
 
@@ -13,15 +14,26 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-AUX_SIZE = 8
+AUX_SIZE = 12
 """Number of auxiliary targets per observation."""
 
 
 def auxiliary_targets(env, state) -> jax.Array:
-    """(..., AUX_SIZE) float32 targets of env states (`mjx_peg.env.State`, batched or not)."""
+    """(..., AUX_SIZE) float32 targets of env states (`mjx_peg.env.State`, batched or not).
+
+    In order: the tip's offset from the ring's centre (2), the jaws' roll (cos and sin of twice
+    it) and the ring's yaw (of three times it), d and the angle error, and what the policy must
+    do about them: the tip's offset from the grasp point (2) and the signed angle error (cos and
+    sin of twice it: the sine's sign says which way to turn).
+    """
     ring_xy, yaw = env.ring_pose(state.data)
     tip_xy, roll = state.setpoint[..., :2], state.setpoint[..., 2]
     offset = (tip_xy - ring_xy) / 0.03  # metres; about [-2, 2] over the workspace
+    grasp_offset = env.grasp_offset
+    for _ in range(state.distance_mm.ndim):  # one env's data at a time, whatever the batch axes
+        grasp_offset = jax.vmap(grasp_offset)
+    to_grasp_mm, signed_deg = grasp_offset(state.data)
+    signed = jnp.radians(signed_deg)
     return jnp.concatenate(
         [
             offset,
@@ -36,6 +48,8 @@ def auxiliary_targets(env, state) -> jax.Array:
                 ],
                 axis=-1,
             ),
+            to_grasp_mm / 30.0,
+            jnp.stack([jnp.cos(2 * signed), jnp.sin(2 * signed)], axis=-1),
         ],
         axis=-1,
     ).astype(jnp.float32)

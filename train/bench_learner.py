@@ -60,7 +60,7 @@ def time_learner(config: TrainConfig, repeats: int) -> dict:
     trainer = Trainer(config, devices=jax.devices()[:1])
     render = config.env.render
     obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
-    params = trainer.network.init(jax.random.PRNGKey(0), obs)
+    params = trainer.network.init(jax.random.PRNGKey(0), obs, with_aux=trainer.aux_size > 0)
     args = (params, params, trainer.optimizer.init(params), jnp.zeros((), jnp.int32))
     replay = filled_replay(trainer, jax.random.PRNGKey(1))
     tick = time.perf_counter()

@@ -102,7 +102,8 @@ class QNetwork(nn.Module):
     Input: (..., height, width, frame_stack) uint8; scaled to [0, 1] inside.
     Output: (..., num_actions) float32 action values. The layers compute in `config.dtype`;
     the parameters are float32 whatever it is, so one set of parameters serves both. With
-    `layer_norm`, each layer is normalised before its ReLU; with `dueling`, Q = V + A - mean(A).
+    `layer_norm`, each layer is normalised before its ReLU; with `dueling`, Q = V + A - mean(A);
+    with `global_pool`, the dense layer also reads each channel's maximum over the image.
     """
 
     config: NetworkConfig
@@ -122,8 +123,10 @@ class QNetwork(nn.Module):
             if cfg.layer_norm:  # over the whole feature map: per pixel it would erase the contrast
                 x = nn.LayerNorm(reduction_axes=(-3, -2, -1), feature_axes=-1, dtype=dtype, name=f"ConvNorm_{index}")(x)
             x = nn.relu(x)
-        x = x.reshape((*x.shape[:-3], -1))
-        x = nn.Dense(cfg.hidden, dtype=dtype)(x)
+        flat = x.reshape((*x.shape[:-3], -1))
+        if cfg.global_pool:
+            flat = jnp.concatenate([flat, jnp.max(x, axis=(-3, -2))], axis=-1)
+        x = nn.Dense(cfg.hidden, dtype=dtype)(flat)
         if cfg.layer_norm:
             x = nn.LayerNorm(dtype=dtype, name="DenseNorm")(x)
         x = nn.relu(x)
@@ -156,5 +159,6 @@ def forward_flops(config: NetworkConfig, image_size: int, frame_stack: int, num_
         side = (side - kernel) // stride + 1
         flops += 2 * side * side * kernel * kernel * channels * features
         channels = features
-    flops += 2 * side * side * channels * config.hidden + 2 * config.hidden * num_actions
+    dense_inputs = side * side * channels + (channels if config.global_pool else 0)
+    flops += 2 * dense_inputs * config.hidden + 2 * config.hidden * num_actions
     return flops
