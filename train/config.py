@@ -37,6 +37,10 @@ class NetworkConfig:
     before their ReLUs (as PQN's Q-networks)."""
     dueling: bool = False
     """A dueling head: Q = V + A - mean(A), from two linear heads on the dense layer."""
+    global_pool: bool = False
+    """Also feed the dense layer each of the last convolution's channels maxed over the image:
+    what a feature detects (the jaws' roll) reaches the dense layer through the same weights
+    wherever in the image it is, while the flattened map keeps where it is."""
 
     def __post_init__(self):
         check_field_types(self)
@@ -189,11 +193,14 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command, sized for a 2-core CPU (about 10 minutes): 64x64 frames, a
+    # The README's main command, sized for a 2-core CPU (7 to 22 minutes): 64x64 frames, a
     # network whose convolutions run as matrix products ("im2col": a gradient step of 64 takes
     # 23 ms on two cores, 166 ms as XLA's convolutions), 3-step returns and the auxiliary loss.
+    # On the kinematic instrument, as `checkpoints/ddqn-cpu` was trained; that policy loses 6
+    # points on MuJoCo (C) with the servos (docs/benchmarks.md, shipped checkpoints), which
+    # DESIGN's acceptance (2 points) does not allow: open in [learner].
     "cpu": TrainConfig(
-        env=EnvConfig(render=RenderConfig(image_size=64, supersample=2)),
+        env=EnvConfig(render=RenderConfig(image_size=64, supersample=2), instrument="kinematic"),
         network=NetworkConfig(
             conv_features=(16, 32), conv_kernels=(8, 4), conv_strides=(4, 2), hidden=256, conv_impl="im2col"
         ),
