@@ -193,16 +193,20 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command, sized for a 2-core CPU (7 to 22 minutes): 64x64 frames, a
-    # network whose convolutions run as matrix products ("im2col": a gradient step of 64 takes
-    # 23 ms on two cores, 166 ms as XLA's convolutions), 3-step returns and the auxiliary loss.
-    # On the kinematic instrument, as `checkpoints/ddqn-cpu` was trained; that policy loses 6
-    # points on MuJoCo (C) with the servos (docs/benchmarks.md, shipped checkpoints), which
-    # DESIGN's acceptance (2 points) does not allow: open in [learner].
+    # The README's main command, sized for a 2-core CPU (about 10 minutes): 64x64 frames on the
+    # kinematic instrument, a network whose convolutions run as matrix products ("im2col": a
+    # gradient step of 64 takes 23 to 46 ms on two cores, 166 ms as XLA's convolutions) with a
+    # dueling head, 3-step returns, the auxiliary loss, DrQ's shift of 4 pixels and a success
+    # bonus of 100. The learner ablation of 2026-12-22 (docs/benchmarks.md) chose each of these.
     "cpu": TrainConfig(
         env=EnvConfig(render=RenderConfig(image_size=64, supersample=2), instrument="kinematic"),
         network=NetworkConfig(
-            conv_features=(16, 32), conv_kernels=(8, 4), conv_strides=(4, 2), hidden=256, conv_impl="im2col"
+            conv_features=(16, 32),
+            conv_kernels=(8, 4),
+            conv_strides=(4, 2),
+            hidden=256,
+            conv_impl="im2col",
+            dueling=True,
         ),
         num_envs=32,
         rollout_steps=8,
@@ -211,10 +215,13 @@ PRESETS: dict[str, TrainConfig] = {
         buffer_size=50_000,
         learning_starts=2_048,
         batch_size=64,
+        learning_rate=1e-3,
         target_period=250,
         n_step=3,
         aux_weight=1.0,
-        epsilon_decay_steps=30_000,
+        augment_pad=4,
+        success_bonus=100.0,
+        epsilon_decay_steps=10_000,
         eval_every=50,
         eval_envs=256,
         checkpoint_every=50,
