@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from train.config import NetworkConfig
 
@@ -66,7 +69,8 @@ class Im2colConv(_ValidConv):
     The k x k strided slices of the input (one per kernel offset) are laid side by side, so each
     output pixel's receptive field becomes a row of k*k*channels values, multiplied by the
     kernel reshaped to (k*k*channels, features). XLA's CPU backend runs the product (and its
-    gradient: slices and their transposes) far faster than its convolutions.
+    gradient: slices and their transposes) far faster than its convolutions. The network's
+    first layer, on the frames, is a `FrameConv`.
     """
 
     @nn.compact
@@ -74,17 +78,66 @@ class Im2colConv(_ValidConv):
         k, s = self.kernel, self.stride
         channels = x.shape[-1]
         kernel, bias = self.conv_params(channels)
-        height, width = x.shape[-3:-1]
-        out_h, out_w = (height - k) // s + 1, (width - k) // s + 1
-        x = x.astype(self.dtype)
-        columns = [
-            x[..., i : i + s * (out_h - 1) + 1 : s, j : j + s * (out_w - 1) + 1 : s, :]
-            for i in range(k)
-            for j in range(k)
-        ]
-        patches = jnp.concatenate(columns, axis=-1)  # (..., out_h, out_w, k*k*channels), (i, j, c) order
+        patches = _patches(x.astype(self.dtype), k, s)
         y = patches @ kernel.reshape(k * k * channels, self.features).astype(self.dtype)
         return y + bias.astype(self.dtype)
+
+
+class FrameConv(_ValidConv):
+    """The first convolution of the `im2col` network, on the uint8 frames themselves.
+
+    The same function and parameters as `nn.Conv` on `frames / 255`. Its forward pass is XLA's
+    convolution, faster than building the patches, which the passes that take no gradient (the
+    bootstrap's two) then never build; its gradient is the patches' product with the output's
+    (the frames get none: they are data).
+    """
+
+    @nn.compact
+    def __call__(self, frames):
+        kernel, bias = self.conv_params(frames.shape[-1])
+        y = _scaled_frame_conv(frames, kernel.astype(self.dtype), self.stride)
+        return y + bias.astype(self.dtype)
+
+
+def _patches(x, k: int, s: int):
+    """(..., out_h, out_w, k*k*channels): each output pixel's k x k receptive field as a row, in
+    (i, j, channel) order, the order of a (k, k, channels, features) kernel's first three axes."""
+    height, width = x.shape[-3:-1]
+    out_h, out_w = (height - k) // s + 1, (width - k) // s + 1
+    columns = [
+        x[..., i : i + s * (out_h - 1) + 1 : s, j : j + s * (out_w - 1) + 1 : s, :] for i in range(k) for j in range(k)
+    ]
+    return jnp.concatenate(columns, axis=-1)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def _scaled_frame_conv(frames, kernel, stride: int):
+    """VALID convolution of `frames / 255` (uint8, (..., H, W, C)) with a (k, k, C, F) kernel."""
+    batch_shape, image_shape = frames.shape[:-3], frames.shape[-3:]
+    y = jax.lax.conv_general_dilated(
+        frames.reshape(-1, *image_shape).astype(kernel.dtype),
+        kernel,
+        window_strides=(stride, stride),
+        padding="VALID",
+        dimension_numbers=("NHWC", "HWIO", "NHWC"),
+    )
+    return (y / 255).reshape(*batch_shape, *y.shape[1:])
+
+
+def _scaled_frame_conv_fwd(frames, kernel, stride):
+    return _scaled_frame_conv(frames, kernel, stride), (frames, kernel)
+
+
+def _scaled_frame_conv_bwd(stride, residuals, grad_out):
+    frames, kernel = residuals
+    k, _, channels, features = kernel.shape
+    patches = _patches(frames, k, stride).astype(kernel.dtype).reshape(-1, k * k * channels)
+    grad_kernel = (patches.T @ grad_out.reshape(-1, features).astype(kernel.dtype)) / 255
+    no_grad_frames = np.zeros(frames.shape, jax.dtypes.float0)
+    return no_grad_frames, grad_kernel.reshape(kernel.shape)
+
+
+_scaled_frame_conv.defvjp(_scaled_frame_conv_fwd, _scaled_frame_conv_bwd)
 
 
 def _conv(cfg: NetworkConfig, features: int, kernel: int, stride: int, dtype, name: str) -> nn.Module:
@@ -116,10 +169,15 @@ class QNetwork(nn.Module):
         """Action values, or (action values, auxiliary outputs) with `with_aux`."""
         cfg = self.config
         dtype = jnp.dtype(cfg.dtype)
-        x = frames.astype(dtype) / 255.0
+        on_frames = cfg.conv_impl == "im2col" and jnp.issubdtype(frames.dtype, jnp.integer)
+        x = frames if on_frames else frames.astype(dtype) / 255.0
         layers = zip(cfg.conv_features, cfg.conv_kernels, cfg.conv_strides, strict=True)
         for index, (features, kernel, stride) in enumerate(layers):
-            x = _conv(cfg, features, kernel, stride, dtype, name=f"Conv_{index}")(x)
+            name = f"Conv_{index}"
+            if index == 0 and on_frames:
+                x = FrameConv(features, kernel, stride, dtype=dtype, name=name)(x)
+            else:
+                x = _conv(cfg, features, kernel, stride, dtype, name=name)(x)
             if cfg.layer_norm:  # over the whole feature map: per pixel it would erase the contrast
                 x = nn.LayerNorm(reduction_axes=(-3, -2, -1), feature_axes=-1, dtype=dtype, name=f"ConvNorm_{index}")(x)
             x = nn.relu(x)
