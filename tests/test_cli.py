@@ -106,6 +106,9 @@ def test_the_readme_main_command_trains_its_first_epochs_in_a_new_run_folder(tmp
     assert re.search(r"random policy success rate: \d+\.\d% \(256 episodes\)", out)
     assert re.search(r"greedy policy success rate: \d+\.\d% \(256 episodes\)", out)
     assert f"best policy: runs/{run.name}/best_policy (epoch 2" in out
+    # The exported best policy graded again, on the random policy's episodes.
+    best = re.search(r"best policy on 256 fresh episodes: (\d+\.\d)% \(by position [\d.%, ]+\)\n", out)
+    assert best and re.search(r"\nrandom policy on the same episodes: \d+\.\d%\n", out)
     wide = [line for line in out.splitlines() if len(line) > 80]
     assert not wide, wide
     assert (run / "policy" / "policy.json").is_file() and (run / "checkpoints").is_dir()

@@ -430,6 +430,23 @@ def test_cli_invalid_field_value(tmp_path, capsys):
     assert not run_dir.exists()
 
 
+def test_the_run_grades_its_best_policy_again_on_the_baselines_episodes(tiny_config, tiny_trainer, tiny_run):
+    from train.checkpoint import load_policy
+    from train.logs import eval_summary
+    from train.run import BASELINE_SEED
+
+    run_dir, result = tiny_run
+    best = load_policy(run_dir / "best_policy")
+    assert result.best_epoch == best.metadata["epoch"]
+    regraded = result.best_regraded
+    assert regraded["episodes"] == tiny_config.eval_envs
+    # The same policy on the random baseline's start states, evaluated here from its folder.
+    again = tiny_trainer.evaluate(best.params, seed=tiny_config.seed + BASELINE_SEED)
+    expected = eval_summary(tiny_trainer.to_host(again), tiny_config.env.start_positions)
+    assert regraded["success_rate"] == expected["success_rate"]
+    assert regraded["final_distance_mm"] == pytest.approx(expected["final_distance_mm"])
+
+
 def test_cli_refuses_an_existing_run_without_resume(tiny_run, tmp_path, capsys):
     run_dir = tmp_path / "existing"
     shutil.copytree(tiny_run[0], run_dir)

@@ -119,6 +119,17 @@ def _print_result(result) -> None:
 
         metadata = json.loads(best.read_text())["metadata"]
         print(f"best policy: {best.parent} (epoch {metadata['epoch']}, {metadata['success_rate']:.1%})")
+        if result.best_regraded:
+            regraded = result.best_regraded
+            positions = ", ".join(
+                f"{stats['success_rate']:.1%}" for stats in regraded["per_position"].values() if stats["episodes"]
+            )
+            print(
+                f"best policy on {regraded['episodes']} fresh episodes: {regraded['success_rate']:.1%} "
+                f"(by position {positions})"
+            )
+            if result.random_success is not None:
+                print(f"random policy on the same episodes: {result.random_success:.1%}")
         print(f"evaluate it again: mjx-peg eval {result.run_dir}")
 
 

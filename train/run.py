@@ -26,13 +26,15 @@ from rich.progress import (
 
 from train.checkpoint import CONFIG_FILE, RunCheckpoints, config_to_dict, write_json_atomic
 from train.config import TrainConfig
-from train.logs import EVAL_ROW_HEADER, RunLog
+from train.logs import EVAL_ROW_HEADER, RunLog, eval_summary
 from train.loop import Trainer, random_policy_success
 from train.run_dir import RunLock, check_memory, set_aside_incomplete_run
 from train.run_evaluations import RunEvaluations
 
 MIN_TRAIN_EPISODES = 100
 """Training success is shown over the last 200 finished episodes, once there are at least this many."""
+BASELINE_SEED = 7
+"""Offset to the run's seed of the episodes of the random baseline and of the best policy's second grading."""
 
 
 class TrainingError(RuntimeError):
@@ -57,6 +59,11 @@ class RunResult:
     """Seconds of `Trainer.compile`: "lower" (tracing) and each program's XLA compilation."""
     deferred_evaluations: int = 0
     """Evaluations that fell due while their program compiled, and ran later (`RunEvaluations`)."""
+    best_epoch: int | None = None
+    """The epoch of `best_policy/`, if this session exported it."""
+    best_regraded: dict | None = None
+    """`best_policy/` evaluated again (`train.logs.eval_summary`), on the random baseline's
+    episodes: fresh to it, and an unbiased figure of the policy the run selected."""
 
 
 def _has_complete_checkpoint(run_dir: pathlib.Path) -> bool:
@@ -201,7 +208,13 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         log.close()
     random_success = None
     if random_baseline:
-        random_success = random_policy_success(trainer, config.seed + 7, config.eval_envs, params=state.params)
+        random_success = random_policy_success(
+            trainer, config.seed + BASELINE_SEED, config.eval_envs, params=state.params
+        )
+    best_regraded = None
+    if evaluations.best_params is not None:  # graded again on fresh episodes: its own figure was the best of several
+        result = trainer.evaluate(evaluations.best_params, seed=config.seed + BASELINE_SEED)
+        best_regraded = eval_summary(trainer.to_host(result), config.env.start_positions)
     wall_seconds = time.perf_counter() - started
     return RunResult(
         run_dir,
@@ -213,6 +226,8 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         epoch,
         compile_seconds,
         evaluations.deferred,
+        evaluations.best_epoch,
+        best_regraded,
     )
 
 

@@ -66,6 +66,9 @@ class RunEvaluations:
         self.run_dir, self.log = run_dir, log
         self.started, self.report = started, report
         self.best_success = best_success(run_dir / BEST_POLICY_DIR)
+        self.best_params = None
+        """The params of `best_policy/` if this session exported it (a copy), else None."""
+        self.best_epoch: int | None = None
         self.summary: dict = {}
         """The latest evaluation's summary (`train.logs.eval_summary`)."""
         self.reached_target = False
@@ -127,6 +130,8 @@ class RunEvaluations:
         if summary["success_rate"] > self.best_success:
             self.best_success = summary["success_rate"]
             export_policy(self.run_dir / BEST_POLICY_DIR, due.params, cfg, metadata)
+            # A copy: the next epoch donates the state's params.
+            self.best_params, self.best_epoch = jax.tree.map(jnp.copy, due.params), due.epoch
         self.reached_target |= summary["success_rate"] >= cfg.stop_at_success
         self.report(
             format_eval_row(
