@@ -80,6 +80,17 @@ def test_train_config_round_trips_through_json(tiny_config):
         train_config_from_dict({**data, "bogus": 1})
 
 
+def test_a_run_folder_loads_its_best_policy_as_mjx_peg_eval_grades_it(tiny_config, params, tmp_path):
+    from train.checkpoint import policy_folder
+
+    run_dir = tmp_path / "run"
+    export_policy(run_dir / "policy", params, tiny_config, {"epoch": 4})
+    assert load_policy(run_dir).metadata == {"epoch": 4}  # no best policy: the last
+    export_policy(run_dir / "best_policy", jax.tree.map(lambda p: -p, params), tiny_config, {"epoch": 2})
+    assert load_policy(run_dir).metadata == {"epoch": 2} and policy_folder(run_dir) == run_dir / "best_policy"
+    assert load_policy(run_dir / "policy").metadata == {"epoch": 4}
+
+
 # ------------------------------------------------------------------------------------
 # Kills during saves
 # ------------------------------------------------------------------------------------

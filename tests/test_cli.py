@@ -83,7 +83,7 @@ def test_eval_of_a_run_folder_grades_its_best_policy_and_says_so(tmp_path, capsy
     shipped = ROOT / "checkpoints" / "ddqn-cpu"
     assert main(["eval", str(shipped), "--episodes", "6"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith(f"policy: {shipped / 'policy'}\n  epoch 250, ")
+    assert out.startswith(f"policy: {shipped / 'policy'}\n  epoch 150, ")
     assert "greedy policy: compiling and running 6 episodes ... " in out
     assert re.search(r"greedy policy success rate: \d+\.\d% \(6 episodes\)", out)
 

@@ -355,7 +355,7 @@ def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_trainer,
     evals_a = read_evals(run_a)
     assert [e["epoch"] for e in evals_a] == [2, 4]
     assert read_evals(run_b) == evals_a
-    policy_a, policy_b = load_policy(run_a), load_policy(run_b / "policy")
+    policy_a, policy_b = load_policy(run_a / "policy"), load_policy(run_b / "policy")
     assert tree_equal(policy_a.params, policy_b.params)
     assert policy_a.metadata["epoch"] == policy_b.metadata["epoch"] == 4
     assert second.final_eval == result_a.final_eval

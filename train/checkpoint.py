@@ -304,14 +304,18 @@ def policy_folder(path: str | os.PathLike) -> pathlib.Path:
 
 
 def load_policy(path: str | os.PathLike) -> Policy:
-    """Loads a policy folder (or a run folder, using its `policy/`).
+    """Loads a policy folder (or a run folder, using its `best_policy/`, else its `policy/`, as
+    `mjx-peg eval` does).
 
     Raises:
         CheckpointError: naming the path, if it is missing, incomplete or corrupt.
     """
     path = _moved_aside(pathlib.Path(path).absolute())
-    if not (path / POLICY_FILE).is_file() and (_moved_aside(path / "policy") / POLICY_FILE).is_file():
-        path = _moved_aside(path / "policy")
+    if not (path / POLICY_FILE).is_file():
+        for name in ("best_policy", "policy"):
+            if (_moved_aside(path / name) / POLICY_FILE).is_file():
+                path = _moved_aside(path / name)
+                break
     sidecar_path = path / POLICY_FILE
     if not path.exists():
         raise CheckpointError(f"checkpoint {path}: no such file or directory")

@@ -193,9 +193,9 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command, sized for a 2-core CPU (about 10 minutes): 64x64 frames on the
-    # kinematic instrument, a network whose convolutions run as matrix products ("im2col": a
-    # gradient step of 64 takes 23 to 46 ms on two cores, 166 ms as XLA's convolutions) with a
+    # The README's main command, sized for a 2-core CPU (12 to 14 minutes on ours): 64x64 frames
+    # on the kinematic instrument, a network whose convolutions run as matrix products ("im2col":
+    # a gradient step of 64 takes about 31 ms on two cores, 166 ms as XLA's convolutions) with a
     # dueling head, 3-step returns, the auxiliary loss, DrQ's shift of 4 pixels and a success
     # bonus of 100. The learner ablation of 2026-12-22 (docs/benchmarks.md) chose each of these.
     "cpu": TrainConfig(
