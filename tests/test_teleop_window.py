@@ -431,7 +431,11 @@ def test_a_recorded_clip_drives_the_window_from_its_first_frame_to_its_end(displ
     )  # fmt: skip
     try:
         records = program.wait_for(lambda rs: any(r.get("type") == "trial_end" for r in rs), 90, "the clip's end")
-        program.shot("clip-summary")
+        # The trial's end is logged before the window draws its summary panel: on a busy host a
+        # frame or two later.
+        deadline = time.monotonic() + 10.0
+        while _summary_panel(program.shot("clip-summary")) >= 60 and time.monotonic() < deadline:
+            time.sleep(0.2)
         display.close_window(program.window)
         returncode = program.finish()
     finally:
@@ -446,7 +450,12 @@ def test_a_recorded_clip_drives_the_window_from_its_first_frame_to_its_end(displ
     np.testing.assert_allclose(np.abs(tool[-1, :2] - tool[0, :2]), [20.0, 15.0], atol=1.0)
     assert returncode == 0, program.output()
     assert "controller: recorded clip" in program.output()
-    assert program.shots["clip-summary"].astype(int)[300:500, 600:900].mean() < 60  # the summary panel
+    assert _summary_panel(program.shots["clip-summary"]) < 60  # the summary panel is drawn
+
+
+def _summary_panel(image: np.ndarray) -> float:
+    """Mean brightness where the window draws its dark summary panel at a trial's end."""
+    return float(image.astype(int)[300:500, 600:900].mean())
 
 
 def test_no_display_and_no_headless_is_one_line_exit_2(tmp_path):
