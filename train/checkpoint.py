@@ -293,11 +293,15 @@ def _moved_aside(path: pathlib.Path) -> pathlib.Path:
     return max(moved, key=lambda p: p.stat().st_mtime) if moved else path
 
 
+RUN_POLICY_DIRS = ("best_policy", "policy")
+"""A run folder's policies, in the order a run folder is read as one policy."""
+
+
 def policy_folder(path: str | os.PathLike) -> pathlib.Path:
     """The policy folder `path` names: itself if it holds a policy, else a run folder's
     `best_policy/`, else its `policy/` (else `path`, for `load_policy` to name what is missing)."""
     path = pathlib.Path(path)
-    for candidate in (path, path / "best_policy", path / "policy"):
+    for candidate in (path, *(path / name for name in RUN_POLICY_DIRS)):
         if (candidate / POLICY_FILE).is_file():
             return candidate
     return path
@@ -312,7 +316,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     """
     path = _moved_aside(pathlib.Path(path).absolute())
     if not (path / POLICY_FILE).is_file():
-        for name in ("best_policy", "policy"):
+        for name in RUN_POLICY_DIRS:
             if (_moved_aside(path / name) / POLICY_FILE).is_file():
                 path = _moved_aside(path / name)
                 break
