@@ -45,6 +45,15 @@ def test_a_run_is_summarized_by_its_first_evaluation_at_each_target():
     assert (run["best"], run["final"], run["final_env_steps"], run["looping"]) == (0.91, 0.85, 300, 1.0)
 
 
+def test_the_episodes_to_a_target_are_those_ended_by_its_evaluation():
+    evaluations = [_record(100, 0.5, 10.0), _record(200, 0.96, 20.0)]
+    episode_steps = [40, 100, 120, 200, 200, 260]  # two end on the evaluation's own step
+    run = summarize_run(evaluations, targets=(0.5, 0.95, 0.99), episode_steps=episode_steps)
+    assert run["first_at"]["0.5"]["episodes"] == 2
+    assert run["first_at"]["0.95"]["episodes"] == 5
+    assert run["first_at"]["0.99"] is None
+
+
 def test_a_run_without_evaluations_has_no_figures():
     run = summarize_run([])
     assert run["best"] is None and run["final"] is None and all(v is None for v in run["first_at"].values())
@@ -57,7 +66,7 @@ def test_the_table_has_a_row_per_variant_with_each_seed_to_a_target():
         run["wall_seconds"] = 50.0
     table = format_table({"variants": {"shift4": {"0": seed0, "1": seed1}}}).splitlines()
     assert table[0].split()[:4] == ["variant", "seeds", "final", "best"]
-    assert table[1].split() == ["shift4", "2", "80.0%", "85.0%", "2k", "1k", "2k", "-", "-", "-", "50"]
+    assert table[1].split() == ["shift4", "2", "80.0%", "85.0%", "2k", "1k", "2k", "-", "-", "-", "-", "-", "50"]
 
 
 @pytest.mark.parametrize(

@@ -261,8 +261,16 @@ LEARNING_JOB = textwrap.dedent(
     }))
     """
 )
-# The same budget with the cpu preset's pieces: 3-step returns and the auxiliary loss.
-PIECES_CONFIG = dataclasses.replace(LEARNING_CONFIG, n_step=3, aux_weight=1.0)
+# The same budget with the presets' pieces: 3-step returns, the auxiliary loss, the dueling
+# head, DrQ's shift (2 pixels of 32, the presets' 4 of 64) and a success bonus of 100.
+PIECES_CONFIG = dataclasses.replace(
+    LEARNING_CONFIG,
+    n_step=3,
+    aux_weight=1.0,
+    augment_pad=2,
+    success_bonus=100.0,
+    network=dataclasses.replace(LEARNING_CONFIG.network, dueling=True),
+)
 # Started with the session (conftest.background_jobs), so they compile beside the other tests.
 BACKGROUND_JOBS = {
     name: (
@@ -299,22 +307,24 @@ def test_learns_to_beat_the_random_policy(learning_job):
     assert result["best"] == [first_best, best_success]
 
 
-def test_n_step_returns_and_the_auxiliary_loss_learn(learning_job, pieces_job):
+def test_the_presets_pieces_learn_the_task_to_the_end(learning_job, pieces_job):
     plain = learning_job.result("learning", timeout=1200)
     pieces = pieces_job.result("pieces", timeout=1200)
 
     def area(curve):  # mean greedy success over the run's evaluations: how early it learns
         return float(np.mean([success for _, success, _ in curve]))
 
-    # On this simplified task (reach the wall, any angle) the pieces learned slower than the
-    # plain learner in one run each (mean over evaluations 58.6% against 75.8%): the auxiliary
-    # targets include angles that do not matter here. They must still learn.
+    # Two seeds each, on 2 cores of a 16-core host (docs/benchmarks.md, "Learning test"): the
+    # pieces ended at 96.9% and 99.2% (mean over evaluations 64.1% and 81.0%), the plain learner
+    # at 98.4% and 62.5% (80.5% and 80.2%): the pieces learn a little later on this task, whose
+    # angle does not matter, and do not fall back at the end.
     print(
-        f"\nlearning test with n_step 3 and the auxiliary loss: greedy success {pieces['greedy']:.1%} "
+        f"\nlearning test with the presets' pieces: greedy success {pieces['greedy']:.1%} "
         f"(plain {plain['greedy']:.1%}); mean over evaluations {area(pieces['curve']):.1%} "
         f"(plain {area(plain['curve']):.1%}); curve {pieces['curve']}"
     )
-    assert pieces["greedy"] >= pieces["random"] + 0.3, pieces
+    assert pieces["greedy"] >= 0.8, pieces
+    assert pieces["greedy"] >= pieces["random"] + 0.5, pieces
 
 
 # ------------------------------------------------------------------------------------

@@ -13,6 +13,8 @@ shows "-".
 
 from __future__ import annotations
 
+import bisect
+import csv
 import dataclasses
 import json
 import os
@@ -73,13 +75,28 @@ def read_evaluations(run_dir: pathlib.Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def summarize_run(evaluations: list[dict], targets=TARGETS) -> dict:
-    """Success curve, first evaluation at or above each target, best and final of one run."""
+def read_episode_steps(run_dir: pathlib.Path) -> list[int]:
+    """The env step at which each finished training episode ended (`episodes.csv`), in order;
+    [] if the run wrote none."""
+    path = run_dir / "episodes.csv"
+    if not path.is_file():
+        return []
+    with path.open(newline="") as f:
+        return [int(row["env_step"]) for row in csv.DictReader(f)]
+
+
+def summarize_run(evaluations: list[dict], targets=TARGETS, episode_steps: list[int] | None = None) -> dict:
+    """Success curve, first evaluation at or above each target, best and final of one run. With
+    `episode_steps` (`read_episode_steps`), each target also counts the training episodes that
+    had ended by then (all envs together: the paper's "episodes to convergence")."""
     curve = [(e["env_steps"], e["success_rate"], e["wall_seconds"]) for e in evaluations]
+    ended = sorted(episode_steps or [])
     first = {}
     for target in targets:
         hit = next(((steps, wall) for steps, success, wall in curve if success >= target), None)
         first[f"{target:g}"] = None if hit is None else {"env_steps": hit[0], "wall_seconds": hit[1]}
+        if hit is not None and episode_steps is not None:
+            first[f"{target:g}"]["episodes"] = bisect.bisect_right(ended, hit[0])
     return {
         "curve": curve,
         "first_at": first,
@@ -97,7 +114,8 @@ def _mean(values):
 
 def format_table(summary: dict, targets=TARGETS) -> str:
     """One row per variant: seeds, mean final and best success, env steps to each target (per seed)."""
-    header = ["variant", "seeds", "final", "best"] + [f"steps to {t:.0%}" for t in targets] + ["wall s"]
+    header = ["variant", "seeds", "final", "best"] + [f"steps to {t:.0%}" for t in targets]
+    header += [f"episodes to {targets[-1]:.0%}", "wall s"]
     rows = [header]
     for name, runs in summary["variants"].items():
         finals = [r["final"] for r in runs.values()]
@@ -107,6 +125,7 @@ def format_table(summary: dict, targets=TARGETS) -> str:
         for target in targets:
             hits = [r["first_at"][f"{target:g}"] for r in runs.values()]
             cells.append(" ".join("-" if h is None else f"{h['env_steps'] / 1000:.0f}k" for h in hits))
+        cells.append(" ".join("-" if h is None else str(h.get("episodes", "?")) for h in hits))
         cells.append(f"{_mean(walls):.0f}")
         rows.append(cells)
     widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
@@ -143,7 +162,7 @@ def run_ablation(preset, variants, seeds, out: pathlib.Path, parallel: int, repo
         for process in [p for p in running if p.poll() is not None]:
             variant, seed, run_dir, log, started = running.pop(process)
             log.close()
-            run = summarize_run(read_evaluations(run_dir))
+            run = summarize_run(read_evaluations(run_dir), episode_steps=read_episode_steps(run_dir))
             run.update(exit_status=process.returncode, wall_seconds=time.perf_counter() - started)
             results.setdefault(variant.name, {})[str(seed)] = run
             report(

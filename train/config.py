@@ -226,26 +226,33 @@ PRESETS: dict[str, TrainConfig] = {
         eval_envs=256,
         checkpoint_every=50,
     ),
-    # One GPU at scale (docs/benchmarks.md, training presets). A buffer of 1M transitions held
-    # early exploration data and learned slower.
+    # One GPU at scale: the cpu preset's learner (dueling head, 3-step returns, the auxiliary
+    # loss, DrQ's shift of 4, a success bonus of 100, Adam at 1e-3) on 4096 envs x 4 steps of
+    # the kinematic instrument, 512 gradient steps of 1024 per epoch. The sweep of 2026-12-22
+    # (docs/benchmarks.md, "GPU preset sweep"): 95% greedy success at 328k env steps (both
+    # seeds), where the preset before it was at 79% after 655k.
     "gpu": TrainConfig(
+        env=EnvConfig(instrument="kinematic"),
         # Mixed precision and space-to-depth convolutions: 0.625 against 1.225 ms per gradient
         # step on one H100 (docs/benchmarks.md, `bench learner`).
-        network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth"),
+        network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth", dueling=True),
         num_envs=4096,
         rollout_steps=4,
-        total_env_steps=5_000_000,
-        replay_ratio=1 / 128,
+        total_env_steps=655_360,
+        replay_ratio=1 / 32,
         buffer_size=250_000,
-        learning_starts=50_000,
+        learning_starts=20_000,
         batch_size=1024,
-        learning_rate=3.5e-4,
+        learning_rate=1e-3,
         target_period=250,
-        epsilon_decay_steps=800_000,
-        eval_every=20,
+        n_step=3,
+        aux_weight=1.0,
+        augment_pad=4,
+        success_bonus=100.0,
+        epsilon_decay_steps=100_000,
+        eval_every=4,  # 65,536 env steps
         eval_envs=1024,
-        checkpoint_every=100,  # about every 12 s; a full checkpoint copies the 1 GB replay
-        stop_at_success=0.97,
+        checkpoint_every=20,  # a full checkpoint copies the 1 GB replay
     ),
     # A few seconds: for tests and smoke runs.
     "tiny": TrainConfig(
