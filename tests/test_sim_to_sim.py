@@ -13,7 +13,7 @@ import textwrap
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CHECKPOINT = ROOT / "checkpoints" / "ddqn-gpu"  # the shipped GPU policy (97.5% greedy success)
+CHECKPOINT = ROOT / "checkpoints" / "ddqn-gpu"  # the shipped GPU policy (99.2% greedy success)
 EPISODES = 20
 
 SIM_TO_SIM_JOB = textwrap.dedent(
@@ -48,5 +48,5 @@ def test_mujoco_success_is_within_5_points_of_mjx(sim_to_sim_job):
     mjx, mujoco = (sum(result[side]) / EPISODES for side in ("mjx", "mujoco"))
     print(f"\nsim-to-sim on {EPISODES} episodes: MJX {mjx:.0%}, MuJoCo (C) {mujoco:.0%}; {json.dumps(result)}")
     assert len(result["mjx"]) == len(result["mujoco"]) == EPISODES
-    assert mjx >= 0.8, "the shipped policy succeeds 97.5% of the time; far less means its frames or physics changed"
+    assert mjx >= 0.8, "the shipped policy succeeds 99.2% of the time; far less means its frames or physics changed"
     assert abs(mujoco - mjx) <= 0.05 + 1e-9
