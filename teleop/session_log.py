@@ -172,18 +172,6 @@ def default_log_path(folder: str | pathlib.Path = "runs/teleop") -> pathlib.Path
     return pathlib.Path(folder) / f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.jsonl"
 
 
-def controller_positions(records: Iterable[dict]) -> list[np.ndarray]:
-    """The controller positions (mm) of the tick records, in order, skipping ticks without one."""
-    positions = []
-    for record in records:
-        if record.get("type") != "tick":
-            continue
-        controller = record.get("controller")
-        if controller and controller.get("position_mm") is not None:
-            positions.append(np.asarray(controller["position_mm"], float))
-    return positions
-
-
 TRAVEL_DEADBAND_MM = 0.5
 """M's deadband: a controller position counts once it is this far from the last counted one.
 
@@ -193,24 +181,35 @@ out of the deadband within a frame or two, and straight strokes keep their lengt
 """
 
 
-def controller_travel_mm(records: Iterable[dict], min_step_mm: float = TRAVEL_DEADBAND_MM) -> float:
-    """M: the length of the controller's path (mm) over the tick records.
+def controller_steps_mm(records: Iterable[dict], min_step_mm: float = TRAVEL_DEADBAND_MM) -> list[float]:
+    """Per tick record, in order: the controller step (mm) it adds to M (0 where none counts).
 
     The positions are the device's filtered ones, as the session used them. Consecutive
     positions are joined by straight lines (across a dropout too: the hand went at least that
     far). A position counts only once it is `min_step_mm` from the last counted one
     (`TRAVEL_DEADBAND_MM`), which keeps tracking jitter out of M; 0 counts every step.
     """
-    travel, last = 0.0, None
-    for position in controller_positions(records):
-        if last is None:
-            last = position
+    steps, last = [], None
+    for record in records:
+        if record.get("type") != "tick":
             continue
-        step = float(np.linalg.norm(position - last))
-        if step >= min_step_mm:
-            travel += step
-            last = position
-    return travel
+        step = 0.0
+        controller = record.get("controller")
+        if controller and controller.get("position_mm") is not None:
+            position = np.asarray(controller["position_mm"], float)
+            if last is None:
+                last = position
+            else:
+                distance = float(np.linalg.norm(position - last))
+                if distance >= min_step_mm:
+                    step, last = distance, position
+        steps.append(step)
+    return steps
+
+
+def controller_travel_mm(records: Iterable[dict], min_step_mm: float = TRAVEL_DEADBAND_MM) -> float:
+    """M: the length of the controller's path (mm) over the tick records (`controller_steps_mm`)."""
+    return sum(controller_steps_mm(records, min_step_mm))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -97,7 +97,9 @@ def test_a_tiny_ablation_runs_trains_and_writes_its_summary(tmp_path):
             "--out",
             str(out),
             "--variant",
-            "shift2=--config.augment-pad 2",
+            # an override that leaves the compiled programs as the tiny preset's: the other tests'
+            # `mjx-peg train --preset tiny` runs load them from the compile cache
+            "keep1=--config.keep-checkpoints 1",
         ],
         capture_output=True,
         text=True,
@@ -105,9 +107,10 @@ def test_a_tiny_ablation_runs_trains_and_writes_its_summary(tmp_path):
     )
     assert completed.returncode == 0, completed.stdout + completed.stderr
     summary = json.loads((out / SUMMARY_FILE).read_text())
-    run = summary["variants"]["shift2"]["3"]
-    assert summary["overrides"] == {"shift2": ["--config.augment-pad", "2"]}
+    run = summary["variants"]["keep1"]["3"]
+    assert summary["overrides"] == {"keep1": ["--config.keep-checkpoints", "1"]}
     assert run["exit_status"] == 0 and run["final_env_steps"] == 64  # the tiny preset's budget
-    config = json.loads((out / "shift2-seed3" / "config.json").read_text())
-    assert config["seed"] == 3 and config["augment_pad"] == 2
-    assert completed.stdout.splitlines()[-1].startswith("shift2")
+    config = json.loads((out / "keep1-seed3" / "config.json").read_text())
+    assert config["seed"] == 3 and config["keep_checkpoints"] == 1
+    assert len(list((out / "keep1-seed3" / "checkpoints").iterdir())) == 1
+    assert completed.stdout.splitlines()[-1].startswith("keep1")

@@ -20,6 +20,9 @@ LEGS = {
 }
 
 
+RING_MM = [-18.0, 12.0, 8.0]
+
+
 def write_log(path, legs, scale=0.5):
     """A session log by hand: per leg a trial whose controller moves `travel` mm along x in two steps."""
     with SessionLog(path) as log:
@@ -36,6 +39,7 @@ def write_log(path, legs, scale=0.5):
                     "target": leg.target,
                     "mode": "manual",
                     "tool": tool,
+                    "ring_mm": RING_MM,
                 }
             )
             for step, x in enumerate((0.0, travel / 2, travel)):
@@ -49,6 +53,7 @@ def write_log(path, legs, scale=0.5):
                         "controller": {"position_mm": [x, 0.0, 200.0]},
                         "tool": tick_tool,
                         "tip_mm": [50.0 + scale * x + 1.0, 0.0, 40.0],
+                        "ring_mm": RING_MM,  # the ring stays on its peg in these logs
                     }
                 )
             log.write(

@@ -83,6 +83,12 @@ def test_simulated_study_structure_and_labels(study):
     assert text.startswith("SIMULATED") and "SIMULATED Table 1" in text and (root / "fig2b.png").is_file()
     assert set(data["table1"]["M_mm"]) == {"manual", "semi", "semi-feedback"}
     assert data["correspondence"]["manual"]["rmse_mm"] < 2.0  # the gripper follows the mapped controller
+    # The phases of each condition sum to its Table 1 means; only the semi-autonomous ones have AUTO time.
+    for condition, m_cell in data["table1"]["M_mm"].items():
+        assert sum(data["phases"]["M_mm"][condition].values()) == pytest.approx(m_cell["mean"])
+        assert sum(data["phases"]["T_s"][condition].values()) == pytest.approx(data["table1"]["T_s"][condition]["mean"])
+        assert (data["phases"]["T_s"][condition]["auto"] > 0) == condition.startswith("semi")
+        assert data["phases"]["M_mm"][condition]["carry"] > 0
     print("\n" + text)
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from teleop import mapping as mapping_lib
 from teleop.config import MappingConfig
 from teleop.session_log import read_log, trial_metrics
+from teleop.study.phases import PHASES, procedure_phases
 from teleop.study.protocol import Leg, LegResult, ProcedureMetrics, procedure_metrics, protocol_legs
 from teleop.study.results import PAPER_TABLE1, SessionRecord, Study, load_study
 
@@ -254,6 +255,72 @@ def format_table1(table: Table1, study_path: str | pathlib.Path = "") -> str:
 
 
 # ---------------------------------------------------------------------------------------
+# M and T per phase
+# ---------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class PhaseTable:
+    """Table 1's M and T split by phase (`teleop.study.phases`): per condition and phase, the
+    mean over participants of each one's mean per procedure, over the procedures Table 1 uses
+    (all for M, the complete ones for T), so that the phases sum to Table 1's means."""
+
+    simulated: bool
+    M: dict[str, dict[str, float]]
+    """Per condition, per phase."""
+    T: dict[str, dict[str, float]]
+
+    def as_dict(self) -> dict:
+        """Plain JSON-able data."""
+        return {"phases": list(PHASES), "M_mm": self.M, "T_s": self.T}
+
+
+def phase_table(study: Study) -> PhaseTable:
+    """Table 1's M and T by phase, from the session logs."""
+    means = {}  # condition -> per participant: ({phase: M}, {phase: T})
+    for participant in study.participants():
+        for condition in study.conditions():
+            procedures = []
+            for session in study.of(condition):
+                if session.participant == participant and session.log_path.is_file():
+                    records = read_log(session.log_path)
+                    procedures += procedure_phases(records, legs_from_log(records))
+            if not procedures:
+                continue
+            done = [split for metrics, split in procedures if metrics.success]
+            travel = {p: float(np.mean([split.M_mm[p] for _, split in procedures])) for p in PHASES}
+            duration = {p: float(np.mean([split.T_s[p] for split in done])) if done else math.nan for p in PHASES}
+            means.setdefault(condition, []).append((travel, duration))
+
+    def over_participants(rows, index):
+        return {p: _cell([row[index][p] for row in rows]).mean for p in PHASES}
+
+    return PhaseTable(
+        simulated=study.simulated,
+        M={c: over_participants(rows, 0) for c, rows in means.items()},
+        T={c: over_participants(rows, 1) for c, rows in means.items()},
+    )
+
+
+def format_phase_table(table: PhaseTable) -> str:
+    """The phase table as text (80 columns)."""
+    label = "SIMULATED " if table.simulated else ""
+    lines = [f"{label}M (mm) and T (s) per procedure by phase, mean over participants:"]
+    lines.append(f"{'condition':<16}{'':3}" + "".join(f"{p:>10}" for p in PHASES) + f"{'total':>10}")
+    for condition in table.M:
+        for metric, cells in (("M", table.M[condition]), ("T", table.T[condition])):
+            name = condition if metric == "M" else ""
+            values = [cells[p] for p in PHASES]
+            row = f"{name:<16}{metric:<3}" + "".join(_number(v, metric) for v in values)
+            lines.append(row + _number(sum(values), metric))
+    return "\n".join(lines)
+
+
+def _number(value: float, metric: str) -> str:
+    if not math.isfinite(value):
+        return f"{'n/a':>10}"
+    return f"{value:>10.0f}" if metric == "M" else f"{value:>10.1f}"
+
+
+# ---------------------------------------------------------------------------------------
 # Fig. 2(b): the gripper against the mapped controller
 # ---------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
@@ -436,7 +503,9 @@ def report(study_dir: str | pathlib.Path, plot: str | pathlib.Path | None = None
     table = table1(study)
     text = format_table1(table, study.path)
     excluded = excluded_sessions(study)
-    data = {"table1": table.as_dict(), "correspondence": {}}
+    phases = phase_table(study)
+    text += "\n\n" + format_phase_table(phases)
+    data = {"table1": table.as_dict(), "phases": phases.as_dict(), "correspondence": {}}
     data["excluded"] = [{"session": str(s.path), "reason": why} for s, why in excluded]
     label = "SIMULATED " if study.simulated else ""
     lines = []
