@@ -35,7 +35,7 @@ import numpy as np
 from mujoco import mjx
 
 from mjx_peg.cli import ArgumentParser, UsageError
-from mjx_peg.config import EnvConfig
+from mjx_peg.config import INSTRUMENTS, EnvConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import geom_poses
 
@@ -67,6 +67,8 @@ class EnvBenchArgs:
     """Also write the results to this JSON file."""
     renderers: tuple[str, ...] = RENDERERS
     """Which steps to time: ours (windowed casts), ours casting every ray at every geom, mjx.ray."""
+    instrument: str = EnvConfig.instrument
+    """How the env moves the instrument (`EnvConfig.instrument`): "servo" or "kinematic"."""
 
     def __post_init__(self):
         unknown = sorted(set(self.renderers) - set(RENDERERS))
@@ -78,6 +80,8 @@ class EnvBenchArgs:
             raise ValueError(f"steps: must be at least 1, got {self.steps}")
         if self.repeats < 1:
             raise ValueError(f"repeats: must be at least 1, got {self.repeats}")
+        if self.instrument not in INSTRUMENTS:
+            raise ValueError(f"instrument: choose one of {', '.join(INSTRUMENTS)}, got {self.instrument!r}")
 
 
 def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
@@ -87,6 +91,9 @@ def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
     parser.add_argument("--repeats", type=int, default=3, help="timed rounds per batch size; the best counts")
     parser.add_argument("--json", dest="json_path", metavar="PATH", help="write the results to PATH")
     parser.add_argument("--renderers", nargs="+", default=list(RENDERERS), help=f"of {' '.join(RENDERERS)} (all)")
+    parser.add_argument(
+        "--instrument", default=EnvConfig.instrument, help=f"of {' '.join(INSTRUMENTS)} ({EnvConfig.instrument})"
+    )
     ns = parser.parse_args(argv)
     try:
         return EnvBenchArgs(
@@ -95,6 +102,7 @@ def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
             repeats=ns.repeats,
             json_path=ns.json_path,
             renderers=tuple(ns.renderers),
+            instrument=ns.instrument,
         )
     except ValueError as error:
         raise UsageError(str(error)) from error
@@ -324,6 +332,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__, "mujoco-mjx": _version("mujoco-mjx")},
         "env": {
             "layout": config.layout,
+            "instrument": config.instrument,
             "substeps": config.substeps,
             "contacts": config.contacts,
             "image_size": rc.image_size,
@@ -336,7 +345,10 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         "results": [],
         "agreement": None,
     }
-    log(f"bench env: backend {backend}, device {report['device_kind']} ({report['host_cpu']}), steps {steps}")
+    log(
+        f"bench env: backend {backend}, device {report['device_kind']} ({report['host_cpu']}), steps {steps}, "
+        f"instrument {config.instrument}"
+    )
     for n in num_envs:
         runs: dict[str, _Run] = {}
         for name, variant in variants.items():
@@ -427,7 +439,7 @@ def env_main(argv: list[str]) -> int:
     json_path = pathlib.Path(args.json_path) if args.json_path else None
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)  # fail before the long part
-    report = run_env_bench(args)
+    report = run_env_bench(args, EnvConfig(instrument=args.instrument))
     print(format_table(report))
     if json_path is not None:
         json_path.write_text(json.dumps(report, indent=2) + "\n")

@@ -25,6 +25,15 @@ def test_bench_env_writes_every_renderer(tmp_path, capsys):
     assert bench.OURS in table and bench.BASELINE in table
 
 
+def test_bench_env_times_the_kinematic_instrument(tmp_path):
+    path = tmp_path / "bench.json"
+    argv = ["env", "--num-envs", "2", "--steps", "2", "--renderers", "pure-jax", "--instrument", "kinematic"]
+    assert bench.main([*argv, "--json", str(path)]) == 0
+    report = json.loads(path.read_text())
+    assert report["env"]["instrument"] == "kinematic"
+    assert [r["renderer"] for r in report["results"]] == [bench.OURS] and report["results"][0]["steps_per_s"] > 0
+
+
 @pytest.mark.parametrize(
     "argv",
     [
@@ -32,6 +41,7 @@ def test_bench_env_writes_every_renderer(tmp_path, capsys):
         ["bench", "env", "--num-envs", "0"],
         ["bench", "env", "--num-envs", "two"],
         ["bench", "env", "--bogus"],
+        ["bench", "env", "--instrument", "teleport"],
         ["bench", "train", "--preset", "nope"],
         ["bench", "nope"],
         ["bench"],
