@@ -233,7 +233,7 @@ PRESETS: dict[str, TrainConfig] = {
     # seeds), where the preset before it was at 79% after 655k.
     "gpu": TrainConfig(
         env=EnvConfig(instrument="kinematic"),
-        # Mixed precision and space-to-depth convolutions: 0.625 against 1.225 ms per gradient
+        # Mixed precision and space-to-depth convolutions: 0.752 against 1.383 ms per gradient
         # step on one H100 (docs/benchmarks.md, `bench learner`).
         network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth", dueling=True),
         num_envs=4096,
