@@ -13,9 +13,9 @@
 instruction is printed and shown in the window, each leg starts when the
 participant presses Enter, and the summary stays on screen until the window is
 closed. `simulate` runs simulated participants (`teleop.study.operator_model`)
-headless; `report` prints Table 1 and saves Fig. 2(b). Results go to
-STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten. Bad input: exit
-status 2 with a one-line message naming it.
+headless; `report` prints Table 1 and its M and T by phase, and saves Fig. 2(b).
+Results go to STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten. Bad
+input: exit status 2 with a one-line message naming it.
 """
 
 from __future__ import annotations
@@ -340,7 +340,9 @@ def simulate_main(argv: list[str]) -> int:
 # study report
 # ---------------------------------------------------------------------------------------
 def _report_parser() -> argparse.ArgumentParser:
-    parser = ArgumentParser(prog="mjx-peg study report", description="Table 1 and Fig. 2(b) of a study folder.")
+    parser = ArgumentParser(
+        prog="mjx-peg study report", description="Table 1, its M and T by phase, and Fig. 2(b) of a study folder."
+    )
     parser.add_argument("study_dir", type=pathlib.Path, help="the study folder")
     parser.add_argument("--plot", type=pathlib.Path, help="where to save Fig. 2(b) (default: STUDY_DIR/fig2b.png)")
     parser.add_argument("--no-plot", action="store_true", help="print the tables only")
@@ -352,7 +354,7 @@ def _report_parser() -> argparse.ArgumentParser:
 
 
 def report_main(argv: list[str]) -> int:
-    """`mjx-peg study report`: prints Table 1 and saves the Fig. 2(b) plot."""
+    """`mjx-peg study report`: prints Table 1 and its phases, and saves the Fig. 2(b) plot."""
     args = _report_parser().parse_args(argv)
     from teleop.study.report import report
 
