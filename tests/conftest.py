@@ -128,12 +128,6 @@ class BackgroundJobs(dict):
         return json.loads(next(line for line in lines if line.startswith("RESULT "))[len("RESULT ") :])
 
 
-def pytest_collection_modifyitems(config, items):
-    """Tests marked `last` run after the others (each waits for a background job that runs
-    beside them)."""
-    items.sort(key=lambda item: item.get_closest_marker("last") is not None)
-
-
 @pytest.fixture(scope="session")
 def background_jobs(request, tmp_path_factory):
     """Subprocess jobs, all started when the session starts: XLA compiles on one core, so a job

@@ -2,7 +2,7 @@
 evaluation records, and one real run of the tiny preset through the command line."""
 
 import json
-import os
+import subprocess
 import sys
 
 import pytest
@@ -83,25 +83,29 @@ def test_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert message in err and err.startswith("train.ablation: ") and err.count("\n") == 1
 
 
-# The tiny preset through the command line, started with the session (conftest.background_jobs)
-# and awaited last, so that its cold compilations overlap the other tests. Its variant overrides
-# a field that leaves the compiled programs as the tiny preset's: the other tests' `mjx-peg train
-# --preset tiny` runs load them from the compile cache.
-ABLATION = ["--preset", "tiny", "--seeds", "3", "--variant", "keep1=--config.keep-checkpoints 1"]
-BACKGROUND_JOBS = {"ablation": ([sys.executable, "-m", "train.ablation", *ABLATION, "--out"], dict(os.environ))}
-
-
-@pytest.fixture(scope="module")
-def ablation_job(background_jobs):
-    return background_jobs["ablation"]
-
-
-@pytest.mark.last
-def test_a_tiny_ablation_runs_trains_and_writes_its_summary(ablation_job):
-    job, out = ablation_job
-    returncode = job.wait(timeout=1500)
-    stdout = (out / "stdout").read_text()
-    assert returncode == 0, stdout + (out / "stderr").read_text()
+def test_a_tiny_ablation_runs_trains_and_writes_its_summary(tmp_path):
+    out = tmp_path / "ablation"
+    completed = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "train.ablation",
+            "--preset",
+            "tiny",
+            "--seeds",
+            "3",
+            "--out",
+            str(out),
+            "--variant",
+            # an override that leaves the compiled programs as the tiny preset's: the other tests'
+            # `mjx-peg train --preset tiny` runs load them from the compile cache
+            "keep1=--config.keep-checkpoints 1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert completed.returncode == 0, completed.stdout + completed.stderr
     summary = json.loads((out / SUMMARY_FILE).read_text())
     run = summary["variants"]["keep1"]["3"]
     assert summary["overrides"] == {"keep1": ["--config.keep-checkpoints", "1"]}
@@ -109,4 +113,4 @@ def test_a_tiny_ablation_runs_trains_and_writes_its_summary(ablation_job):
     config = json.loads((out / "keep1-seed3" / "config.json").read_text())
     assert config["seed"] == 3 and config["keep_checkpoints"] == 1
     assert len(list((out / "keep1-seed3" / "checkpoints").iterdir())) == 1
-    assert stdout.splitlines()[-1].startswith("keep1")
+    assert completed.stdout.splitlines()[-1].startswith("keep1")

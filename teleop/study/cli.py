@@ -14,8 +14,8 @@ instruction is printed and shown in the window, each leg starts when the
 participant presses Enter, and the summary stays on screen until the window is
 closed. `simulate` runs simulated participants (`teleop.study.operator_model`)
 headless; `report` prints Table 1 and its M and T by phase, and saves Fig. 2(b).
-Results go to STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten. Bad
-input: exit status 2 with a one-line message naming it.
+Results go to STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten.
+Bad input: exit status 2 with a one-line message naming it.
 """
 
 from __future__ import annotations
