@@ -7,6 +7,7 @@ project's configuration; the runtime converts to MJCF units (metres, radians) at
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -146,6 +147,8 @@ class SessionConfig:
     """Mode switching, override and fault rules."""
     seed: int = 0
     """Seed of the random parts of trial starts (ring yaw, tool start)."""
+    tool_region_mm: tuple[float, float, float, float] | None = None
+    """Rectangle (x0, y0, x1, y1) the instrument starts in and is reset to; None: the layout's region A."""
     log_flush_s: float = 1.0
     """The session log is flushed at least this often (a killed session loses at most this)."""
 
@@ -155,6 +158,16 @@ class SessionConfig:
         _require(isinstance(self.mapping, MappingConfig), "mapping", "must be a MappingConfig")
         _require(isinstance(self.autonomy, AutonomyConfig), "autonomy", "must be an AutonomyConfig")
         _require(0 < self.log_flush_s <= 1.0, "log_flush_s", "must be in (0, 1]")
+        if self.tool_region_mm is not None:
+            region = self.tool_region_mm
+            _require(
+                len(region) == 4
+                and all(isinstance(v, int | float) and math.isfinite(v) for v in region)
+                and region[0] <= region[2]
+                and region[1] <= region[3],
+                "tool_region_mm",
+                f"must be (x0, y0, x1, y1) with x0 <= x1 and y0 <= y1, got {region!r}",
+            )
         _require(
             self.autonomy.auto_speed_mm_s <= self.mapping.max_speed_mm_s,
             "autonomy.auto_speed_mm_s",

@@ -441,6 +441,11 @@ class Session:
         self._auto_low = np.array([x0, y0, joint_deg[0][0]])
         self._auto_high = np.array([x1, y1, joint_deg[0][1]])
         self._tip_height_mm = self.layout.tip_height
+        self.tool_region_mm = config.tool_region_mm if config.tool_region_mm is not None else self.layout.region_a
+        """Where the instrument starts and is reset to (x0, y0, x1, y1): the config's, else region A."""
+        rx0, ry0, rx1, ry1 = self.tool_region_mm
+        if not (x0 <= rx0 and rx1 <= x1 and y0 <= ry0 and ry1 <= y1):
+            raise ValueError(f"tool_region_mm: {self.tool_region_mm} is outside the workspace {self.layout.workspace}")
         self._auto_jaw_deg = dims.instrument.jaw_open_deg
         self._pegs_mm = {
             p: m.geom(f"peg_{self.layout.positions[p - 1]}").pos[:2] / _MM
@@ -625,7 +630,7 @@ class Session:
             yaw = rng.uniform(0.0, 360.0) if trial.ring_yaw_deg is None else trial.ring_yaw_deg
             scripted.place_ring(self.model, self.data, self.peg_mm(trial.source_position) * _MM, math.radians(yaw))
         if trial.tool_xy_mm is None:
-            x0, y0, x1, y1 = self.layout.region_a
+            x0, y0, x1, y1 = self.tool_region_mm
             tool_xy = rng.uniform([x0, y0], [x1, y1])
         else:
             tool_xy = np.asarray(trial.tool_xy_mm, float)

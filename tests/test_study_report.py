@@ -198,6 +198,17 @@ def test_no_overwrite(tmp_path):
         (["simulate", "--participants", "0", "--study-dir", "{tmp}/s"], "--participants: must be at least 1"),
         (["simulate", "--participants", "2", "--study-dir", "{tmp}/s", "--feedback", "maybe"], "--feedback"),
         (["simulate", "--participants", "2", "--study-dir", "{tmp}/real"], "holds a real study"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--values", "0,1"], "--values: give exactly one --factor"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--factor", "scale", "--values", "0.5"], "at least two distinct"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--factor", "scale", "--values", "a,b"], "not a comma-separated"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--factor", "tremor"], "argument --factor: invalid choice"),
+        (["sweep", "--sweep-dir", "{tmp}/sim"], "--sweep-dir {tmp}/sim: exists and is not empty"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--participants", "0"], "--participants: must be at least 1"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--factor", "probe_mm", "--values", "4,8"], "probe_mm: must exceed"),
+        (
+            ["sweep", "--sweep-dir", "{tmp}/w", "--factor", "region_a_dx_mm", "--values", "0,10"],
+            "region_a_dx_mm: 10 moves region A",
+        ),
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(argv, message, tmp_path, capsys):

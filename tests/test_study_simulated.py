@@ -5,7 +5,9 @@ without it (a freshly initialised network, before the checkpoint lands) only the
 the labels and the feedback's effect on the identification phase are checked.
 """
 
+import dataclasses
 import json
+import math
 import pathlib
 
 import jax
@@ -19,6 +21,7 @@ from mjx_peg.scripted import SceneGeometry
 from teleop.runtime import Autopilot, Session, SimulatedClock
 from teleop.session_log import read_log, trial_metrics
 from teleop.study import operator_model as om
+from teleop.study import sweep as sweep_lib
 from teleop.study.protocol import Leg, leg_trial
 from teleop.study.report import report
 from teleop.study.runner import session_config, simulate_study
@@ -142,3 +145,79 @@ def test_reaction_delay_after_the_takeover_signal(policy, autopilot):
         phases["react"] + params.simple_rt_s <= moved + 1e-9 <= phases["react"] + params.simple_rt_s + 2.5 * session.dt
     )
     session.close()
+
+
+# ---------------------------------------------------------------------------------------
+# The sweep: one assumed parameter and both scene factors, at the ends of their ranges
+# ---------------------------------------------------------------------------------------
+def test_crossings_interpolate_the_sign_changes():
+    assert sweep_lib.crossings((0.0, 1.0, 2.0), (10.0, -10.0, -30.0)) == [0.5]
+    assert sweep_lib.crossings((0.0, 1.0, 2.0, 3.0), (-4.0, 4.0, 12.0, -12.0)) == [0.5, 2.5]
+    assert sweep_lib.crossings((0.0, 1.0, 2.0), (5.0, math.nan, -15.0)) == [0.5]  # NaN skipped
+    assert sweep_lib.crossings((0.0, 1.0), (3.0, 0.0)) == [1.0]
+    assert sweep_lib.crossings((0.0, 1.0), (3.0, 1.0)) == []
+
+
+@pytest.fixture(scope="module")
+def sweep(policy, autopilot, tmp_path_factory):
+    factors = [
+        dataclasses.replace(sweep_lib.FACTORS["identify_base_s"], values=(0.0, 2.4)),
+        dataclasses.replace(sweep_lib.FACTORS["scale"], values=(0.25, 1.0)),
+        dataclasses.replace(sweep_lib.FACTORS["region_a_dx_mm"], values=(-30.0, 0.0)),
+    ]
+    root = tmp_path_factory.mktemp("sweep") / "sweep"
+    sweep_lib.run_sweep(root, policy, factors, participants=1, repeats=1, seed=3, autopilot=autopilot)
+    return root, *sweep_lib.read_sweep(root)
+
+
+def test_sweep_effects_have_their_signs(sweep):
+    _, spec, results = sweep
+    identify, scale, region = results
+    assert spec["simulated"] is True and [r.factor.name for r in results] == [
+        "identify_base_s", "scale", "region_a_dx_mm"
+    ]  # fmt: skip
+    # The identification runs only in the semi-autonomous condition: the manual one is shared,
+    # and three legs with 2.4 s more each take several seconds longer.
+    assert identify.M_manual[0] == identify.M_manual[1] and identify.T_manual[0] == identify.T_manual[1]
+    assert identify.T_other[1] > identify.T_other[0] + 3.0
+    assert identify.reduction("T")[1] < identify.reduction("T")[0]
+    # Controller travel is tool travel over the scale: a quarter of the scale, about four times the travel.
+    assert scale.M_manual[0] > 3.0 * scale.M_manual[1]
+    # Region A 30 mm nearer the board: every leg's approach is 30 mm (60 controller mm) shorter.
+    assert region.M_manual[0] < region.M_manual[1] - 90.0
+    # Every run completed (the policy handles starts nearer the board).
+    assert all(c == "1/1" for r in results for c in r.complete)
+
+
+def test_sweep_report_is_labelled_and_fits_80_columns(sweep, tmp_path, capsys):
+    from mjx_peg.cli import main
+
+    root, spec, results = sweep
+    text = sweep_lib.format_sweep(spec, results)
+    assert text.startswith("SIMULATED sweep") and max(len(line) for line in text.splitlines()) <= 80
+    plot, out = tmp_path / "s.png", tmp_path / "s.json"
+    assert main(["study", "report", str(root), "--plot", str(plot), "--json", str(out)]) == 0
+    assert "break-even: T at" in capsys.readouterr().out and plot.stat().st_size > 10_000
+    data = json.loads(out.read_text())
+    first = data["factors"][0]
+    assert first["break_even"]["T"] == sweep_lib.crossings(first["factor"]["values"], first["reduction_pct"]["T"])
+    assert first["default"] == om.ParticipantParams().identify_base_s
+
+
+def test_tool_region_moves_the_start_and_is_checked(policy, autopilot):
+    clock = SimulatedClock()
+    config = session_config("manual", 0, policy.env_config, tool_region_mm=(10.0, -2.0, 12.0, 2.0))
+    session = Session(om.SimulatedParticipant(_geometry(policy), clock=clock), None, config, clock=clock)
+    session.start_trial(leg_trial(session, Leg(0, 0, 1, 2), None, 20.0)[0])
+    assert 10.0 <= session.command.position_mm[0] <= 12.0 and -2.0 <= session.command.position_mm[1] <= 2.0
+    session.close()
+    with pytest.raises(ValueError, match="tool_region_mm: must be"):
+        session_config("manual", 0, tool_region_mm=(12.0, 0.0, 10.0, 1.0))
+    outside = session_config("manual", 0, policy.env_config, tool_region_mm=(50.0, -2.0, 70.0, 2.0))
+    with pytest.raises(ValueError, match=r"tool_region_mm: .* is outside the workspace"):
+        Session(om.SimulatedParticipant(_geometry(policy), clock=clock), None, outside, clock=clock)
+
+
+def _geometry(policy):
+    model = scene_lib.load_scene(scene_lib.asset_path(policy.env_config.layout))
+    return SceneGeometry.from_model(model)

@@ -6,14 +6,18 @@
         [--headless] [--record out.mp4] ...
     mjx-peg study simulate --participants N --study-dir DIR [--repeats 9]
         [--feedback on|off|both]
-    mjx-peg study report STUDY_DIR [--plot fig2b.png] [--json report.json]
+    mjx-peg study sweep --sweep-dir DIR [--factor NAME ...] [--values 0,1,2]
+        [--participants 2] [--repeats 2]
+    mjx-peg study report STUDY_DIR|SWEEP_DIR [--plot fig.png] [--json out.json]
 
 `run` guides one participant through the protocol (1 to 2, reset to region A,
 2 to 3, reset, 3 to 1; `--repeats` times) in the interactive runtime: each leg's
 instruction is printed and shown in the window, each leg starts when the
 participant presses Enter, and the summary stays on screen until the window is
 closed. `simulate` runs simulated participants (`teleop.study.operator_model`)
-headless; `report` prints Table 1 and its M and T by phase, and saves Fig. 2(b).
+headless; `sweep` runs them once per value of an assumed operator parameter or
+a scene factor (`teleop.study.sweep`); `report` prints Table 1 and its M and T
+by phase and saves Fig. 2(b), or, for a sweep, its tables and break-evens.
 Results go to STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten.
 Bad input: exit status 2 with a one-line message naming it.
 """
@@ -21,6 +25,7 @@ Bad input: exit status 2 with a one-line message naming it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import sys
@@ -272,8 +277,6 @@ class _StudyWindow:
 def _make_device(args, model, mapping, clock, condition):
     """The named device, and a function giving its extra results fields (the simulated participant's model)."""
     if args.device == "simulated":
-        import dataclasses
-
         import numpy as np
 
         from mjx_peg.scripted import SceneGeometry
@@ -337,6 +340,108 @@ def simulate_main(argv: list[str]) -> int:
 
 
 # ---------------------------------------------------------------------------------------
+# study sweep
+# ---------------------------------------------------------------------------------------
+FACTOR_GROUPS = ("all", "assumed", "scene")
+
+
+def _sweep_parser() -> argparse.ArgumentParser:
+    from teleop.study.sweep import FACTORS
+
+    parser = ArgumentParser(
+        prog="mjx-peg study sweep",
+        description="The simulated study once per value of each factor: Table 1's reductions and break-evens.",
+    )
+    parser.add_argument("--sweep-dir", type=pathlib.Path, required=True, help="a new folder for the sweep")
+    parser.add_argument(
+        "--factor",
+        action="append",
+        choices=FACTOR_GROUPS + tuple(FACTORS),
+        metavar="NAME",
+        help=f"what to sweep (repeatable): {', '.join(FACTOR_GROUPS + tuple(FACTORS))} (default: all)",
+    )
+    parser.add_argument("--values", help="with one --factor: its values, comma-separated (default: its range)")
+    parser.add_argument("--participants", type=int, default=2, help="simulated participants per value")
+    parser.add_argument("--repeats", type=int, default=2, help="procedures per participant and value")
+    parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the participants and the trial starts")
+    parser.add_argument("--time-limit", type=float, default=60.0, help="seconds per leg before it fails")
+    parser.add_argument("--plot", type=pathlib.Path, help="where to save the plot (default: SWEEP_DIR/sweep.png)")
+    parser.add_argument("--no-plot", action="store_true", help="print the tables only")
+    return parser
+
+
+def _sweep_factors(names: list[str] | None, values: str | None):
+    from teleop.study import sweep as sweep_lib
+
+    names = names or ["all"]
+    groups = {"all": sweep_lib.ASSUMED + sweep_lib.SCENE, "assumed": sweep_lib.ASSUMED, "scene": sweep_lib.SCENE}
+    factors = []
+    for name in names:
+        for factor in groups.get(name, (sweep_lib.FACTORS.get(name),)):
+            if factor not in factors:
+                factors.append(factor)
+    if values is not None:
+        if len(factors) != 1:
+            raise _usage_error("--values: give exactly one --factor with it")
+        try:
+            factors = [dataclasses.replace(factors[0], values=sweep_lib.parse_values(values))]
+        except ValueError as error:
+            raise _usage_error(str(error)) from None
+    return factors
+
+
+def sweep_main(argv: list[str]) -> int:
+    """`mjx-peg study sweep`: runs the sweep; prints its tables and saves its plot."""
+    args = _sweep_parser().parse_args(argv)
+    from teleop.study import sweep as sweep_lib
+    from teleop.study.protocol import protocol_legs
+
+    factors = _sweep_factors(args.factor, args.values)
+    if args.participants < 1:
+        raise _usage_error(f"--participants: must be at least 1, got {args.participants}")
+    protocol_legs(args.repeats)
+    if args.time_limit <= 0:
+        raise _usage_error("--time-limit: must be positive")
+    root = args.sweep_dir
+    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise _usage_error(f"--sweep-dir {root}: exists and is not empty; choose a new folder (nothing is overwritten)")
+    policy, path = _load_policy(args.checkpoint)
+    try:
+        for factor in factors:
+            for value in factor.values:
+                sweep_lib.check_factor_value(factor, value, policy.env_config)
+    except ValueError as error:
+        raise _usage_error(f"--values: {error}") from None
+    sweep_lib.run_sweep(
+        root,
+        policy,
+        factors,
+        participants=args.participants,
+        repeats=args.repeats,
+        seed=args.seed,
+        time_limit_s=args.time_limit,
+        policy_path=path,
+    )
+    print()
+    print(_sweep_report(root, None if args.no_plot else (args.plot or root / "sweep.png"))[0])
+    return 0
+
+
+def _sweep_report(root: pathlib.Path, plot: pathlib.Path | None) -> tuple[str, dict]:
+    from teleop.study import sweep as sweep_lib
+
+    spec, results = sweep_lib.read_sweep(root)
+    text = sweep_lib.format_sweep(spec, results)
+    data = {"sweep": spec, "factors": [r.as_dict() for r in results]}
+    if plot is not None:
+        saved = sweep_lib.plot_sweep(results, plot)
+        data["plot"] = str(saved)
+        text += f"\nSIMULATED sweep plot: {saved}"
+    return text, data
+
+
+# ---------------------------------------------------------------------------------------
 # study report
 # ---------------------------------------------------------------------------------------
 def _report_parser() -> argparse.ArgumentParser:
@@ -358,21 +463,31 @@ def report_main(argv: list[str]) -> int:
     args = _report_parser().parse_args(argv)
     from teleop.study.report import report
 
+    if (args.study_dir / "sweep.json").is_file():
+        plot = None if args.no_plot else (args.plot or args.study_dir / "sweep.png")
+        text, data = _sweep_report(args.study_dir, plot)
+        print(text)
+        _write_json(args.json, data)
+        return 0
     plot = None if args.no_plot else (args.plot or args.study_dir / "fig2b.png")
     text, data = report(args.study_dir, plot, participant=args.participant, condition=args.condition, leg=args.leg)
     print(text)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(data, indent=2, default=float))
-        print(f"report data: {args.json}")
+    _write_json(args.json, data)
     return 0
 
 
-COMMANDS = {"run": run_main, "simulate": simulate_main, "report": report_main}
+def _write_json(path: pathlib.Path | None, data: dict) -> None:
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=2, default=float))
+        print(f"report data: {path}")
+
+
+COMMANDS = {"run": run_main, "simulate": simulate_main, "sweep": sweep_main, "report": report_main}
 
 
 def main(argv: list[str]) -> int:
-    """`mjx-peg study run|simulate|report ...`."""
+    """`mjx-peg study run|simulate|sweep|report ...`."""
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0 if argv else 2

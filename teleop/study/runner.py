@@ -182,67 +182,111 @@ def simulate_study(
     if policy is None:
         raise ValueError("--checkpoint: the simulated study's semi-autonomous condition needs a policy")
     root = results_lib.open_study(study_dir, simulated=True)
-    if autopilot is None:
-        from mjx_peg import scene as scene_lib
-
-        env = policy.env_config
-        model = scene_lib.load_scene(env.scene_file or scene_lib.asset_path(env.layout))
-        autopilot = Autopilot(policy, model)
+    autopilot = autopilot if autopilot is not None else make_autopilot(policy)
     folders = []
     for number, participant in enumerate(_free_ids(root, participants)):
-        params = draw_participant(np.random.default_rng([seed, number, 1]))
-        session_seed = int(np.random.default_rng([seed, number, 2]).integers(2**31))
-        for condition in conditions:
-            start = time.perf_counter()
-            clock = SimulatedClock()
-            mode = "manual" if condition == "manual" else "semi"
-            config = session_config(mode, session_seed, policy.env_config)
-            geometry = _geometry(policy.env_config)
-            device = SimulatedParticipant(
-                geometry,
-                params,
-                config.mapping,
-                feedback=condition == "semi-feedback",
-                clock=clock,
-                seed=session_seed,
-            )
+        folders += simulate_participant(
+            root,
+            participant,
+            number,
+            conditions,
+            policy,
+            autopilot,
+            repeats=repeats,
+            seed=seed,
+            time_limit_s=time_limit_s,
+            policy_path=policy_path,
+            progress=progress,
+        )
+    return folders
 
-            def extra(device=device):
-                return {
-                    "operator": {
-                        "model": "teleop.study.operator_model.SimulatedParticipant",
-                        "params": dataclasses.asdict(device.params),
-                        "feedback": device.feedback,
-                        "identification_s": {str(k): round(v, 4) for k, v in device.identification_s.items()},
-                        "phases": {str(k): v for k, v in device.phases.items()},
-                    }
+
+def make_autopilot(policy) -> Autopilot:
+    """A compiled `Autopilot` for the policy in its own scene, to share between sessions."""
+    from mjx_peg import scene as scene_lib
+
+    env = policy.env_config
+    return Autopilot(policy, scene_lib.load_scene(env.scene_file or scene_lib.asset_path(env.layout)))
+
+
+def simulate_participant(
+    study_dir: pathlib.Path,
+    participant: str,
+    number: int,
+    conditions: Sequence[str],
+    policy,
+    autopilot: Autopilot,
+    *,
+    repeats: int,
+    seed: int,
+    time_limit_s: float,
+    policy_path: str | pathlib.Path | None = None,
+    params: dict | None = None,
+    session: dict | None = None,
+    progress: Callable[[str], None] | None = print,
+) -> list[pathlib.Path]:
+    """Simulated participant number `number` (of the study seeded by `seed`) in each condition.
+
+    Args:
+        params: operator-model parameters set instead of drawn (`ParticipantParams` fields);
+            every other parameter is drawn as in `simulate_study`, from the same stream.
+        session: `SessionConfig` fields set for every condition (mapping, tool_region_mm).
+        The rest: as `simulate_study`.
+    """
+    drawn = draw_participant(np.random.default_rng([seed, number, 1]))
+    participant_params = dataclasses.replace(drawn, **(params or {}))
+    session_seed = int(np.random.default_rng([seed, number, 2]).integers(2**31))
+    folders = []
+    for condition in conditions:
+        start = time.perf_counter()
+        clock = SimulatedClock()
+        mode = "manual" if condition == "manual" else "semi"
+        config = session_config(mode, session_seed, policy.env_config, **(session or {}))
+        device = SimulatedParticipant(
+            _geometry(policy.env_config),
+            participant_params,
+            config.mapping,
+            feedback=condition == "semi-feedback",
+            clock=clock,
+            seed=session_seed,
+        )
+
+        def extra(device=device):
+            return {
+                "operator": {
+                    "model": "teleop.study.operator_model.SimulatedParticipant",
+                    "params": dataclasses.asdict(device.params),
+                    "feedback": device.feedback,
+                    "identification_s": {str(k): round(v, 4) for k, v in device.identification_s.items()},
+                    "phases": {str(k): v for k, v in device.phases.items()},
                 }
+            }
 
-            folder, payload = run_study_session(
-                root,
-                participant,
-                condition,
-                device,
-                policy=policy,
-                policy_path=policy_path,
-                simulated=True,
-                repeats=repeats,
-                time_limit_s=time_limit_s,
-                seed=session_seed,
-                config=config,
-                clock=clock,
-                autopilot=autopilot,
-                observers=[device.observe],
-                extra=extra,
+        folder, payload = run_study_session(
+            study_dir,
+            participant,
+            condition,
+            device,
+            policy=policy,
+            policy_path=policy_path,
+            simulated=True,
+            repeats=repeats,
+            time_limit_s=time_limit_s,
+            seed=session_seed,
+            config=config,
+            clock=clock,
+            autopilot=autopilot,
+            observers=[device.observe],
+            extra=extra,
+        )
+        folders.append(folder)
+        if progress is not None:
+            s = payload["summary"]
+            t_mean = "n/a" if s["T_s_mean"] is None else f"{s['T_s_mean']:.1f} s"
+            progress(
+                f"SIMULATED {participant} {condition:<13}: M {s['M_mm_mean']:6.1f} mm, T {t_mean} per procedure; "
+                f"{s['legs_failed']} of {s['legs']} legs failed; {time.perf_counter() - start:.1f} s wall"
             )
-            folders.append(folder)
-            if progress is not None:
-                s = payload["summary"]
-                t_mean = "n/a" if s["T_s_mean"] is None else f"{s['T_s_mean']:.1f} s"
-                progress(
-                    f"SIMULATED {participant} {condition:<13}: M {s['M_mm_mean']:6.1f} mm, T {t_mean} per procedure; "
-                    f"{s['legs_failed']} of {s['legs']} legs failed; {time.perf_counter() - start:.1f} s wall"
-                )
     return folders
 
 

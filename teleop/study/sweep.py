@@ -1,0 +1,390 @@
+"""How the SIMULATED Table 1 moves with the operator model's assumptions and the scene's scale.
+
+A sweep runs the simulated study once per value of one factor, everything else held: the same
+participants (each drawn as `runner.simulate_study` draws it, the swept parameter then set for
+all of them), the same trial starts, the same policy. Two kinds of factor:
+
+- **assumed operator parameters** (`ASSUMED`): the identification after the handover, its
+  probe, the patience with AUTO, and the feedback's effect. They change only the
+  semi-autonomous conditions, so the manual condition is run once and shared.
+- **the scene's scale** (`SCENE`): the motion scaling (tool mm per controller mm) and where
+  region A lies (moved along x, towards the board); both conditions are run for each value.
+
+For each value the sweep reports Table 1's means and the reductions of M and T against
+manual, and where the reduction of T (or of M) changes sign between two values: the
+break-even, by linear interpolation. Results go to SWEEP_DIR/<factor>/<value>/ (study folders
+that `study report` reads) and SWEEP_DIR/sweep.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import pathlib
+import textwrap
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from mjx_peg.dimensions import scene_dimensions
+from teleop.config import MappingConfig
+from teleop.study import results as results_lib
+from teleop.study.operator_model import ParticipantParams
+from teleop.study.protocol import protocol_legs
+from teleop.study.report import load_study, participant_rows, reduction_pct
+from teleop.study.runner import make_autopilot, simulate_participant
+
+WIDTH = 80
+"""Columns of the printed sweep."""
+PAPER_REDUCTION_PCT = {"M": 58.7, "T": 19.1}
+"""The paper's Table 1: reductions of M and T, semi-autonomous against manual."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Factor:
+    """One swept factor: its values, what it is, and which condition it changes."""
+
+    name: str
+    values: tuple[float, ...]
+    unit: str
+    kind: str
+    """"participant" (an operator-model parameter) or "scene"."""
+    condition: str
+    """The condition set against manual: "semi", or "semi-feedback" for the feedback's effect."""
+    what: str
+
+    @property
+    def default(self) -> float:
+        """The value the study uses when this factor is not swept."""
+        if self.kind == "participant":
+            return float(getattr(ParticipantParams(), self.name))
+        return {"scale": MappingConfig().scale, "region_a_dx_mm": 0.0}[self.name]
+
+
+ASSUMED: tuple[Factor, ...] = (
+    Factor(
+        "identify_base_s", (0.0, 0.6, 1.2, 1.8, 2.4), "s", "participant", "semi",
+        "identification time after the handover with no orientation mismatch (no source: assumed)",
+    ),
+    Factor(
+        "identify_per_bit_s", (0.0, 0.25, 0.5, 0.75, 1.0), "s/bit", "participant", "semi",
+        "growth of the identification time per bit of roll mismatch (no source: assumed)",
+    ),
+    Factor(
+        "probe_mm", (5.5, 7.5, 10.0, 15.0), "mm", "participant", "semi",
+        "amplitude of the exploratory hand movement; above the 5 mm override threshold (assumed)",
+    ),
+    Factor(
+        "patience_s", (1.0, 2.5, 4.5, 7.0), "s", "participant", "semi",
+        "time in AUTO after which the participant takes over without a handover (assumed)",
+    ),
+    Factor(
+        "feedback_factor", (0.15, 0.35, 0.6, 1.0), "", "participant", "semi-feedback",
+        "identification time with the grasp pose shown, as a fraction of it without (assumed: "
+        "the feedback condition's effect is this number)",
+    ),
+)  # fmt: skip
+SCENE: tuple[Factor, ...] = (
+    Factor(
+        "scale", (0.25, 0.5, 0.75, 1.0), "", "scene", "semi",
+        "motion scaling, tool mm per controller mm (the paper does not give it; 0.5 here)",
+    ),
+    Factor(
+        "region_a_dx_mm", (-30.0, -20.0, -10.0, 0.0, 4.0), "mm", "scene", "semi",
+        "region A moved along x (negative: towards the board); the workspace ends 4 mm beyond it "
+        "and the policy was trained with starts in it",
+    ),
+)  # fmt: skip
+FACTORS: dict[str, Factor] = {f.name: f for f in ASSUMED + SCENE}
+
+
+def value_label(value: float) -> str:
+    """A value as a folder name: 1.2 -> "1.2", -30.0 -> "-30"."""
+    return f"{value:g}"
+
+
+def session_overrides(factor: Factor, value: float, env_config) -> dict:
+    """The `SessionConfig` fields a scene factor sets (none for a participant factor)."""
+    if factor.name == "scale":
+        return {"mapping": MappingConfig(scale=float(value))}
+    if factor.name == "region_a_dx_mm":
+        x0, y0, x1, y1 = scene_dimensions(env_config.layout).layout.region_a
+        return {"tool_region_mm": (x0 + value, y0, x1 + value, y1)}
+    return {}
+
+
+def parse_values(text: str) -> tuple[float, ...]:
+    """ "0,0.6,1.2" -> (0.0, 0.6, 1.2); at least two distinct finite values."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--values: {text!r} is not a comma-separated list of numbers") from None
+    if len(set(values)) < 2 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"--values: {text!r}; give at least two distinct finite numbers")
+    return tuple(sorted(set(values)))
+
+
+def check_factor_value(factor: Factor, value: float, env_config) -> None:
+    """Raises ValueError naming the factor if `value` cannot be run (before anything is written)."""
+    if factor.kind == "participant":
+        ParticipantParams(**{factor.name: value})
+        return
+    from teleop.config import SessionConfig
+
+    overrides = session_overrides(factor, value, env_config)
+    SessionConfig(env=env_config, **overrides)
+    if "tool_region_mm" in overrides:
+        layout = scene_dimensions(env_config.layout).layout
+        rx0, _, rx1, _ = overrides["tool_region_mm"]
+        if rx0 < layout.workspace[0] or rx1 > layout.workspace[2]:
+            raise ValueError(
+                f"region_a_dx_mm: {value:g} moves region A {overrides['tool_region_mm']} out of the "
+                f"workspace {layout.workspace}"
+            )
+
+
+# ---------------------------------------------------------------------------------------
+# Running
+# ---------------------------------------------------------------------------------------
+def run_sweep(
+    sweep_dir: str | pathlib.Path,
+    policy,
+    factors: Sequence[Factor],
+    *,
+    participants: int = 2,
+    repeats: int = 2,
+    seed: int = 0,
+    time_limit_s: float = 60.0,
+    policy_path: str | pathlib.Path | None = None,
+    autopilot=None,
+    progress: Callable[[str], None] | None = print,
+) -> pathlib.Path:
+    """Runs the sweep into a new folder; returns the path of its sweep.json.
+
+    Raises:
+        ValueError: `sweep_dir` exists and is not empty, or a value cannot be run (nothing is
+            written then).
+    """
+    root = pathlib.Path(sweep_dir)
+    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise ValueError(f"--sweep-dir {root}: exists and is not empty; choose a new folder (nothing is overwritten)")
+    if not isinstance(participants, int) or participants < 1:
+        raise ValueError(f"--participants: must be at least 1, got {participants!r}")
+    protocol_legs(repeats)
+    if not factors:
+        raise ValueError("--factor: name at least one factor")
+    for factor in factors:
+        for value in factor.values:
+            check_factor_value(factor, value, policy.env_config)
+    root.mkdir(parents=True, exist_ok=True)
+    autopilot = autopilot if autopilot is not None else make_autopilot(policy)
+    ids = [f"sim{n + 1:02d}" for n in range(participants)]
+    common = dict(
+        repeats=repeats, seed=seed, time_limit_s=time_limit_s, policy_path=policy_path, progress=None
+    )  # fmt: skip
+
+    def run(folder: pathlib.Path, conditions, params=None, session=None) -> None:
+        study = results_lib.open_study(folder, simulated=True)
+        for number, participant in enumerate(ids):
+            simulate_participant(
+                study, participant, number, conditions, policy, autopilot, params=params, session=session, **common
+            )
+
+    spec = {
+        "simulated": True,
+        "participants": participants,
+        "repeats": repeats,
+        "seed": seed,
+        "policy": None if policy_path is None else str(policy_path),
+        "factors": [dataclasses.asdict(f) for f in factors],
+    }
+    start = time.perf_counter()
+    if any(f.kind == "participant" for f in factors):
+        run(root / "manual", ("manual",))
+        if progress is not None:
+            progress(f"SIMULATED sweep: the shared manual condition, {time.perf_counter() - start:.0f} s wall")
+    for factor in factors:
+        for value in factor.values:
+            folder = root / factor.name / value_label(value)
+            if factor.kind == "participant":
+                run(folder, (factor.condition,), params={factor.name: value})
+            else:
+                run(folder, ("manual", factor.condition), session=session_overrides(factor, value, policy.env_config))
+            if progress is not None:
+                progress(f"SIMULATED sweep: {factor.name} = {value:g}, {time.perf_counter() - start:.0f} s wall")
+    spec["wall_s"] = round(time.perf_counter() - start, 1)
+    path = root / "sweep.json"
+    path.write_text(json.dumps(spec, indent=2))
+    return path
+
+
+# ---------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class FactorResult:
+    """Table 1's means and reductions along one factor."""
+
+    factor: Factor
+    M_manual: tuple[float, ...]
+    M_other: tuple[float, ...]
+    """M of `factor.condition` per value (mean over participants)."""
+    T_manual: tuple[float, ...]
+    T_other: tuple[float, ...]
+    complete: tuple[str, ...]
+    """Per value: "complete/procedures" of the condition set against manual."""
+
+    def reduction(self, metric: str) -> tuple[float, ...]:
+        """Reduction (%) of "M" or "T" against manual, per value."""
+        manual, other = (self.M_manual, self.M_other) if metric == "M" else (self.T_manual, self.T_other)
+        return tuple(reduction_pct(a, b) for a, b in zip(manual, other, strict=True))
+
+    def break_even(self, metric: str) -> list[float]:
+        """Values where the reduction of `metric` crosses zero (linear interpolation)."""
+        return crossings(self.factor.values, self.reduction(metric))
+
+    def as_dict(self) -> dict:
+        """Plain JSON-able data."""
+        return {
+            "factor": dataclasses.asdict(self.factor),
+            "default": self.factor.default,
+            "M_mm": {"manual": self.M_manual, self.factor.condition: self.M_other},
+            "T_s": {"manual": self.T_manual, self.factor.condition: self.T_other},
+            "reduction_pct": {"M": self.reduction("M"), "T": self.reduction("T")},
+            "break_even": {"M": self.break_even("M"), "T": self.break_even("T")},
+            "complete": self.complete,
+        }
+
+
+def crossings(values: Sequence[float], levels: Sequence[float], at: float = 0.0) -> list[float]:
+    """Where the piecewise-linear curve through (values, levels) crosses `at` (NaN points skipped)."""
+    points = [(v, y) for v, y in zip(values, levels, strict=True) if math.isfinite(y)]
+    out = []
+    for (v0, y0), (v1, y1) in itertools.pairwise(points):
+        if y0 == at:
+            out.append(float(v0))
+        elif (y0 - at) * (y1 - at) < 0:
+            out.append(float(v0 + (at - y0) * (v1 - v0) / (y1 - y0)))
+    if points and points[-1][1] == at:
+        out.append(float(points[-1][0]))
+    return out
+
+
+def _means(folder: pathlib.Path, condition: str) -> tuple[float, float, str]:
+    """(M mean, T mean over participants, "complete/procedures") of one condition in a study folder."""
+    rows = [r for r in participant_rows(load_study(folder)) if r.condition == condition]
+    if not rows:
+        raise ValueError(f"sweep {folder}: no finished {condition} sessions")
+    t = [r.T_s for r in rows if math.isfinite(r.T_s)]
+    complete = f"{sum(r.complete for r in rows)}/{sum(r.procedures for r in rows)}"
+    return float(np.mean([r.M_mm for r in rows])), float(np.mean(t)) if t else math.nan, complete
+
+
+def read_sweep(sweep_dir: str | pathlib.Path) -> tuple[dict, list[FactorResult]]:
+    """A finished sweep's spec and one `FactorResult` per factor, recomputed from the session logs."""
+    root = pathlib.Path(sweep_dir)
+    path = root / "sweep.json"
+    if not path.is_file():
+        raise ValueError(f"sweep {root}: no sweep.json (not a finished sweep folder)")
+    try:
+        spec = json.loads(path.read_text())
+        factors = [Factor(**{**f, "values": tuple(f["values"])}) for f in spec["factors"]]
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise ValueError(f"{path}: malformed ({error})") from None
+    results = []
+    for factor in factors:
+        shared = _means(root / "manual", "manual") if factor.kind == "participant" else None
+        cells = []
+        for value in factor.values:
+            folder = root / factor.name / value_label(value)
+            manual = shared if shared is not None else _means(folder, "manual")
+            cells.append((manual, _means(folder, factor.condition)))
+        results.append(
+            FactorResult(
+                factor,
+                M_manual=tuple(m[0] for m, _ in cells),
+                M_other=tuple(o[0] for _, o in cells),
+                T_manual=tuple(m[1] for m, _ in cells),
+                T_other=tuple(o[1] for _, o in cells),
+                complete=tuple(o[2] for _, o in cells),
+            )
+        )
+    return spec, results
+
+
+def _break_even_text(values: list[float], unit: str) -> str:
+    return ", ".join(f"{v:.3g} {unit}".strip() for v in values) if values else "none in the range"
+
+
+def format_sweep(spec: dict, results: Sequence[FactorResult]) -> str:
+    """The sweep's tables, one per factor, with the break-evens."""
+    lines = textwrap.wrap(
+        f"SIMULATED sweep: {spec['participants']} simulated participants x {spec['repeats']} procedures per "
+        "value; M (mm) and T (s) per procedure, mean over participants; reductions against manual (the "
+        f"paper's: M {PAPER_REDUCTION_PCT['M']} %, T {PAPER_REDUCTION_PCT['T']} %)",
+        WIDTH,
+    )
+    for r in results:
+        f = r.factor
+        unit = f" ({f.unit})" if f.unit else ""
+        other = "semi+fb" if f.condition == "semi-feedback" else "semi"
+        lines += ["", *textwrap.wrap(f"{f.name}{unit}, default {f.default:g}: {f.what}", WIDTH)]
+        lines.append(
+            f"{'value':>8} {'M manual':>9} {'M ' + other:>10} {'M red.':>7} "
+            f"{'T manual':>9} {'T ' + other:>10} {'T red.':>7} {'complete':>9}"
+        )
+        m_red, t_red = r.reduction("M"), r.reduction("T")
+        for i, value in enumerate(f.values):
+            mark = "*" if math.isclose(value, f.default) else " "
+            lines.append(
+                f"{value:>7g}{mark} {r.M_manual[i]:>9.0f} {r.M_other[i]:>10.0f} {m_red[i]:>6.1f}% "
+                f"{r.T_manual[i]:>9.1f} {r.T_other[i]:>10.1f} {t_red[i]:>6.1f}% {r.complete[i]:>9}"
+            )
+        lines.append(
+            f"  break-even: T at {_break_even_text(r.break_even('T'), f.unit)}; "
+            f"M at {_break_even_text(r.break_even('M'), f.unit)}"
+        )
+    lines.append("")
+    lines.append("* the default value")
+    return "\n".join(lines)
+
+
+def plot_sweep(results: Sequence[FactorResult], path: str | pathlib.Path) -> pathlib.Path:
+    """Reductions of M and T against each factor, one panel per factor; saves a PNG."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise ValueError('--plot: needs matplotlib (pip install -e ".[plots]")') from None
+    columns = min(4, len(results))
+    rows = math.ceil(len(results) / columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(max(6.0, 3.6 * columns), 0.6 + 3.0 * rows), squeeze=False)
+    for ax, r in zip(axes.flat, results, strict=False):
+        f = r.factor
+        ax.plot(f.values, r.reduction("M"), "o-", label="M reduction")
+        ax.plot(f.values, r.reduction("T"), "s-", label="T reduction")
+        ax.axhline(0.0, color="black", linewidth=0.8)
+        ax.axhline(PAPER_REDUCTION_PCT["M"], color="C0", linestyle=":", linewidth=1)
+        ax.axhline(PAPER_REDUCTION_PCT["T"], color="C1", linestyle=":", linewidth=1)
+        ax.axvline(f.default, color="grey", linestyle="--", linewidth=0.8)
+        ax.set_xlabel(f"{f.name} ({f.unit})" if f.unit else f.name, fontsize=8)
+        ax.set_ylabel("reduction against manual (%)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(results) :]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(
+        "SIMULATED sweep: reductions of M and T against manual\n(dotted: the paper's; dashed: the default value)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
