@@ -469,15 +469,17 @@ def ring_lifted(geometry: SceneGeometry, data: mujoco.MjData) -> bool:
     return bool(np.min(pos[2] + geometry.ring_corners @ mat[2]) > geometry.peg_top)
 
 
-def ring_on_peg(model: mujoco.MjModel, data: mujoco.MjData, peg_xy: Sequence[float]) -> bool:
+def ring_on_peg(
+    model: mujoco.MjModel, data: mujoco.MjData, peg_xy: Sequence[float], geometry: SceneGeometry | None = None
+) -> bool:
     """Whether the ring sits on the peg at `peg_xy` (m): the peg passes through its hole.
 
     True when the peg's centre lies inside the hole shrunk by the peg's radius (on the inner
     side of every wall's inner face, by at least the radius: so the peg fits through) and
     the ring is low: its centre at most half a wall height above where it rests on the board,
-    which puts its walls well below the peg's top.
+    which puts its walls well below the peg's top. `geometry`: the model's, if already read.
     """
-    geometry = SceneGeometry.from_model(model)
+    geometry = geometry if geometry is not None else SceneGeometry.from_model(model)
     pos, mat = ring_pose(geometry, data)
     offset = np.array([peg_xy[0] - pos[0], peg_xy[1] - pos[1], 0.0])
     normals = geometry.wall_normals @ mat.T  # world

@@ -720,7 +720,7 @@ class Session:
 
     def ring_released_on_target(self) -> bool:
         """The ring sits on the target peg and touches nothing of the instrument."""
-        if not scripted.ring_on_peg(self.model, self.data, self._target_mm * _MM):
+        if not scripted.ring_on_peg(self.model, self.data, self._target_mm * _MM, self.geometry):
             return False
         for contact in self.data.contact[: self.data.ncon]:
             pair = {int(contact.geom1), int(contact.geom2)}

@@ -164,6 +164,7 @@ def sweep(policy, autopilot, tmp_path_factory):
         dataclasses.replace(sweep_lib.FACTORS["identify_base_s"], values=(0.0, 2.4)),
         dataclasses.replace(sweep_lib.FACTORS["scale"], values=(0.25, 1.0)),
         dataclasses.replace(sweep_lib.FACTORS["region_a_dx_mm"], values=(-30.0, 0.0)),
+        dataclasses.replace(sweep_lib.FACTORS["position_noise_mm"], values=(0.0, 2.0)),
     ]
     root = tmp_path_factory.mktemp("sweep") / "sweep"
     sweep_lib.run_sweep(root, policy, factors, participants=1, repeats=1, seed=3, autopilot=autopilot)
@@ -172,9 +173,9 @@ def sweep(policy, autopilot, tmp_path_factory):
 
 def test_sweep_effects_have_their_signs(sweep):
     _, spec, results = sweep
-    identify, scale, region = results
+    identify, scale, region, noise = results
     assert spec["simulated"] is True and [r.factor.name for r in results] == [
-        "identify_base_s", "scale", "region_a_dx_mm"
+        "identify_base_s", "scale", "region_a_dx_mm", "position_noise_mm"
     ]  # fmt: skip
     # The identification runs only in the semi-autonomous condition: the manual one is shared,
     # and three legs with 2.4 s more each take several seconds longer.
@@ -185,6 +186,10 @@ def test_sweep_effects_have_their_signs(sweep):
     assert scale.M_manual[0] > 3.0 * scale.M_manual[1]
     # Region A 30 mm nearer the board: every leg's approach is 30 mm (60 controller mm) shorter.
     assert region.M_manual[0] < region.M_manual[1] - 90.0
+    # Tracking noise: the controller signal strays further from the true hand (whose error is
+    # mostly the latency's while it moves), and the gripper follows a noisier signal.
+    assert noise.tracking_rmse_mm[1] > noise.tracking_rmse_mm[0]
+    assert noise.fig2b_rmse_mm[1] > noise.fig2b_rmse_mm[0] + 0.1
     # Every run completed (the policy handles starts nearer the board).
     assert all(c == "1/1" for r in results for c in r.complete)
 
@@ -221,3 +226,14 @@ def test_tool_region_moves_the_start_and_is_checked(policy, autopilot):
 def _geometry(policy):
     model = scene_lib.load_scene(scene_lib.asset_path(policy.env_config.layout))
     return SceneGeometry.from_model(model)
+
+
+def test_the_simulated_hand_reaches_the_runtime_through_the_apparatus(study):
+    root, folders = study
+    for folder in folders:
+        apparatus = json.loads((folder / "results.json").read_text())["apparatus"]
+        assert apparatus["config"]["position_noise_mm"] > 0 and apparatus["frames"] > 0
+        assert 0 < apparatus["tracking_rmse_mm"] < 20.0
+    text, data = report(root)
+    assert "SIMULATED tracking: RMS error of the controller signal" in text
+    assert set(data["tracking_rmse_mm"]) == {"manual", "semi", "semi-feedback"}

@@ -51,6 +51,9 @@ from teleop.filters import OneEuroFilter, QuaternionOneEuroFilter, quat_multiply
 
 logger = logging.getLogger(__name__)
 
+POSITION_FILTER = {"min_cutoff_hz": 1.0, "beta": 0.02}
+"""The handheld controller's position filter: One Euro with these parameters (`teleop.filters`)."""
+
 
 # --- Frame sources --------------------------------------------------------------------------
 
@@ -492,7 +495,7 @@ class HandheldController(TrackedController):
     name = "handheld"
 
     def __init__(self, source: FrameSource, tracker: DepthMarkerTracker, **kwargs):
-        kwargs.setdefault("position_filter", OneEuroFilter(min_cutoff_hz=1.0, beta=0.02))
+        kwargs.setdefault("position_filter", OneEuroFilter(**POSITION_FILTER))
         if kwargs.get("orientation_source") == "marker" or (
             kwargs.get("imu") is None and kwargs.get("orientation_source") is None
         ):

@@ -5,7 +5,7 @@
         [--feedback on|off] [--study-dir DIR] [--repeats 9] [--checkpoint PATH]
         [--headless] [--record out.mp4] ...
     mjx-peg study simulate --participants N --study-dir DIR [--repeats 9]
-        [--feedback on|off|both]
+        [--feedback on|off|both] [--apparatus tracked|ideal]
     mjx-peg study sweep --sweep-dir DIR [--factor NAME ...] [--values 0,1,2]
         [--participants 2] [--repeats 2]
     mjx-peg study report STUDY_DIR|SWEEP_DIR [--plot fig.png] [--json out.json]
@@ -303,6 +303,12 @@ def _simulate_parser() -> argparse.ArgumentParser:
     parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the participants and the trial starts")
     parser.add_argument("--time-limit", type=float, default=60.0, help="seconds per leg before it fails")
+    parser.add_argument(
+        "--apparatus",
+        choices=("tracked", "ideal"),
+        default="tracked",
+        help="tracked: the hand through the depth camera and IMU models (default); ideal: the true hand",
+    )
     return parser
 
 
@@ -310,6 +316,7 @@ def simulate_main(argv: list[str]) -> int:
     """`mjx-peg study simulate`: runs simulated participants; prints Table 1."""
     args = _simulate_parser().parse_args(argv)
     from teleop.study import results as results_lib
+    from teleop.study.apparatus import DEFAULT_APPARATUS
     from teleop.study.protocol import protocol_legs
     from teleop.study.report import report
     from teleop.study.runner import conditions_for, simulate_study
@@ -332,6 +339,7 @@ def simulate_main(argv: list[str]) -> int:
         seed=args.seed,
         time_limit_s=args.time_limit,
         policy_path=path,
+        apparatus=DEFAULT_APPARATUS if args.apparatus == "tracked" else None,
     )
     print(f"SIMULATED study: {time.perf_counter() - start:.0f} s wall\n")
     text, _ = report(args.study_dir)
@@ -342,7 +350,7 @@ def simulate_main(argv: list[str]) -> int:
 # ---------------------------------------------------------------------------------------
 # study sweep
 # ---------------------------------------------------------------------------------------
-FACTOR_GROUPS = ("all", "assumed", "scene")
+FACTOR_GROUPS = ("all", "assumed", "scene", "apparatus")
 
 
 def _sweep_parser() -> argparse.ArgumentParser:
@@ -375,7 +383,12 @@ def _sweep_factors(names: list[str] | None, values: str | None):
     from teleop.study import sweep as sweep_lib
 
     names = names or ["all"]
-    groups = {"all": sweep_lib.ASSUMED + sweep_lib.SCENE, "assumed": sweep_lib.ASSUMED, "scene": sweep_lib.SCENE}
+    groups = {
+        "all": sweep_lib.ASSUMED + sweep_lib.SCENE + sweep_lib.APPARATUS,
+        "assumed": sweep_lib.ASSUMED,
+        "scene": sweep_lib.SCENE,
+        "apparatus": sweep_lib.APPARATUS,
+    }
     factors = []
     for name in names:
         for factor in groups.get(name, (sweep_lib.FACTORS.get(name),)):

@@ -443,6 +443,20 @@ def study_correspondence(study: Study, condition: str | None = None) -> dict:
     }
 
 
+def tracking_errors(study: Study) -> dict[str, float]:
+    """Per condition: the mean over sessions of the simulated apparatus's tracking RMSE (mm); empty without one."""
+    out = {}
+    for condition in study.conditions():
+        values = [
+            s.results["apparatus"]["tracking_rmse_mm"]
+            for s in study.of(condition)
+            if (s.results.get("apparatus") or {}).get("tracking_rmse_mm") is not None
+        ]
+        if values:
+            out[condition] = float(np.mean(values))
+    return out
+
+
 def plot_fig2b(c: Correspondence, path: str | pathlib.Path, title: str) -> pathlib.Path:
     """Saves the gripper's (red) against the mapped controller's (blue) trajectory, as the paper's Fig. 2(b)."""
     try:
@@ -520,6 +534,11 @@ def report(study_dir: str | pathlib.Path, plot: str | pathlib.Path | None = None
             f"  {condition:<14} {stats['rmse_mm']:.2f} mm over {stats['ticks']} MANUAL ticks "
             f"of {stats['sessions']} sessions"
         )
+    tracking = tracking_errors(study)
+    data["tracking_rmse_mm"] = tracking
+    if tracking:
+        lines += ["", f"{label}tracking: RMS error of the controller signal against the true hand (the apparatus)"]
+        lines += [f"  {condition:<14} {rmse:.2f} mm" for condition, rmse in tracking.items()]
     if plot is not None:
         session, records, trial = pick_trial(study, **pick)
         c = correspondence(records, trial)

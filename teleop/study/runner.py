@@ -18,6 +18,7 @@ from mjx_peg.config import EnvConfig
 from teleop.config import AutonomyConfig, SessionConfig
 from teleop.runtime import Autopilot, Session, SimulatedClock
 from teleop.study import results as results_lib
+from teleop.study.apparatus import DEFAULT_APPARATUS, ApparatusConfig, TrackedHand
 from teleop.study.operator_model import SimulatedParticipant, draw_participant
 from teleop.study.protocol import procedure_metrics, protocol_legs, run_protocol
 
@@ -163,6 +164,7 @@ def simulate_study(
     time_limit_s: float = 60.0,
     policy_path: str | pathlib.Path | None = None,
     autopilot: Autopilot | None = None,
+    apparatus: ApparatusConfig | None = DEFAULT_APPARATUS,
     progress: Callable[[str], None] | None = print,
 ) -> list[pathlib.Path]:
     """Runs N simulated participants through the protocol in every condition (headless, CPU).
@@ -171,6 +173,8 @@ def simulate_study(
     and the participant's number); the conditions of one participant share the trial starts
     (ring yaws, tool starts) and the participant's own seed, so they differ only by the condition.
     New participants get IDs not yet in the folder (sim01, sim02, ...), so nothing is overwritten.
+    The participants' hands reach the runtime through `apparatus` (a depth camera and IMU
+    model), or directly with None.
 
     Returns:
         The session folders written.
@@ -196,6 +200,7 @@ def simulate_study(
             seed=seed,
             time_limit_s=time_limit_s,
             policy_path=policy_path,
+            apparatus=apparatus,
             progress=progress,
         )
     return folders
@@ -223,6 +228,7 @@ def simulate_participant(
     policy_path: str | pathlib.Path | None = None,
     params: dict | None = None,
     session: dict | None = None,
+    apparatus: ApparatusConfig | None = DEFAULT_APPARATUS,
     progress: Callable[[str], None] | None = print,
 ) -> list[pathlib.Path]:
     """Simulated participant number `number` (of the study seeded by `seed`) in each condition.
@@ -231,6 +237,8 @@ def simulate_participant(
         params: operator-model parameters set instead of drawn (`ParticipantParams` fields);
             every other parameter is drawn as in `simulate_study`, from the same stream.
         session: `SessionConfig` fields set for every condition (mapping, tool_region_mm).
+        apparatus: the hand is reported through this depth camera and IMU model
+            (`teleop.study.apparatus`); None: the true hand is the controller's signal.
         The rest: as `simulate_study`.
     """
     drawn = draw_participant(np.random.default_rng([seed, number, 1]))
@@ -242,7 +250,7 @@ def simulate_participant(
         clock = SimulatedClock()
         mode = "manual" if condition == "manual" else "semi"
         config = session_config(mode, session_seed, policy.env_config, **(session or {}))
-        device = SimulatedParticipant(
+        hand = SimulatedParticipant(
             _geometry(policy.env_config),
             participant_params,
             config.mapping,
@@ -250,16 +258,18 @@ def simulate_participant(
             clock=clock,
             seed=session_seed,
         )
+        device = hand if apparatus is None else TrackedHand(hand, apparatus, seed=session_seed + 1)
 
-        def extra(device=device):
+        def extra(hand=hand, device=device):
             return {
                 "operator": {
                     "model": "teleop.study.operator_model.SimulatedParticipant",
-                    "params": dataclasses.asdict(device.params),
-                    "feedback": device.feedback,
-                    "identification_s": {str(k): round(v, 4) for k, v in device.identification_s.items()},
-                    "phases": {str(k): v for k, v in device.phases.items()},
-                }
+                    "params": dataclasses.asdict(hand.params),
+                    "feedback": hand.feedback,
+                    "identification_s": {str(k): round(v, 4) for k, v in hand.identification_s.items()},
+                    "phases": {str(k): v for k, v in hand.phases.items()},
+                },
+                "apparatus": None if device is hand else device.summary(),
             }
 
         folder, payload = run_study_session(
@@ -276,7 +286,7 @@ def simulate_participant(
             config=config,
             clock=clock,
             autopilot=autopilot,
-            observers=[device.observe],
+            observers=[hand.observe],
             extra=extra,
         )
         folders.append(folder)

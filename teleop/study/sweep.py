@@ -9,6 +9,8 @@ all of them), the same trial starts, the same policy. Two kinds of factor:
   semi-autonomous conditions, so the manual condition is run once and shared.
 - **the scene's scale** (`SCENE`): the motion scaling (tool mm per controller mm) and where
   region A lies (moved along x, towards the board); both conditions are run for each value.
+- **the apparatus** (`APPARATUS`): the depth camera's noise and latency
+  (`teleop.study.apparatus`); both conditions, with Fig. 2(b)'s RMSE and the tracking error.
 
 For each value the sweep reports Table 1's means and the reductions of M and T against
 manual, and where the reduction of T (or of M) changes sign between two values: the
@@ -32,9 +34,10 @@ import numpy as np
 from mjx_peg.dimensions import scene_dimensions
 from teleop.config import MappingConfig
 from teleop.study import results as results_lib
+from teleop.study.apparatus import DEFAULT_APPARATUS, ApparatusConfig
 from teleop.study.operator_model import ParticipantParams
 from teleop.study.protocol import protocol_legs
-from teleop.study.report import load_study, participant_rows, reduction_pct
+from teleop.study.report import load_study, participant_rows, reduction_pct, study_correspondence, tracking_errors
 from teleop.study.runner import make_autopilot, simulate_participant
 
 WIDTH = 80
@@ -51,7 +54,7 @@ class Factor:
     values: tuple[float, ...]
     unit: str
     kind: str
-    """"participant" (an operator-model parameter) or "scene"."""
+    """"participant" (an operator-model parameter), "apparatus" (`teleop.study.apparatus`) or "scene"."""
     condition: str
     """The condition set against manual: "semi", or "semi-feedback" for the feedback's effect."""
     what: str
@@ -61,6 +64,8 @@ class Factor:
         """The value the study uses when this factor is not swept."""
         if self.kind == "participant":
             return float(getattr(ParticipantParams(), self.name))
+        if self.kind == "apparatus":
+            return float(getattr(DEFAULT_APPARATUS, self.name))
         return {"scale": MappingConfig().scale, "region_a_dx_mm": 0.0}[self.name]
 
 
@@ -98,7 +103,18 @@ SCENE: tuple[Factor, ...] = (
         "and the policy was trained with starts in it",
     ),
 )  # fmt: skip
-FACTORS: dict[str, Factor] = {f.name: f for f in ASSUMED + SCENE}
+APPARATUS: tuple[Factor, ...] = (
+    Factor(
+        "position_noise_mm", (0.0, 0.3, 1.0, 2.0), "mm", "apparatus", "semi",
+        "SD per axis of the depth camera's tracked tip (assumed)",
+    ),
+    Factor(
+        "latency_s", (0.0, 0.035, 0.06), "s", "apparatus", "semi",
+        "capture-to-runtime latency of the tracked tip (assumed); above about 0.065 s the runtime's "
+        "0.1 s staleness limit holds the instrument",
+    ),
+)  # fmt: skip
+FACTORS: dict[str, Factor] = {f.name: f for f in ASSUMED + SCENE + APPARATUS}
 
 
 def value_label(value: float) -> str:
@@ -116,6 +132,11 @@ def session_overrides(factor: Factor, value: float, env_config) -> dict:
     return {}
 
 
+def apparatus(factor: Factor, value: float) -> ApparatusConfig:
+    """The default apparatus with an apparatus factor set to `value`."""
+    return dataclasses.replace(DEFAULT_APPARATUS, **{factor.name: float(value)})
+
+
 def parse_values(text: str) -> tuple[float, ...]:
     """ "0,0.6,1.2" -> (0.0, 0.6, 1.2); at least two distinct finite values."""
     try:
@@ -131,6 +152,9 @@ def check_factor_value(factor: Factor, value: float, env_config) -> None:
     """Raises ValueError naming the factor if `value` cannot be run (before anything is written)."""
     if factor.kind == "participant":
         ParticipantParams(**{factor.name: value})
+        return
+    if factor.kind == "apparatus":
+        apparatus(factor, value)
         return
     from teleop.config import SessionConfig
 
@@ -186,12 +210,10 @@ def run_sweep(
         repeats=repeats, seed=seed, time_limit_s=time_limit_s, policy_path=policy_path, progress=None
     )  # fmt: skip
 
-    def run(folder: pathlib.Path, conditions, params=None, session=None) -> None:
+    def run(folder: pathlib.Path, conditions, **overrides) -> None:
         study = results_lib.open_study(folder, simulated=True)
         for number, participant in enumerate(ids):
-            simulate_participant(
-                study, participant, number, conditions, policy, autopilot, params=params, session=session, **common
-            )
+            simulate_participant(study, participant, number, conditions, policy, autopilot, **overrides, **common)
 
     spec = {
         "simulated": True,
@@ -211,6 +233,8 @@ def run_sweep(
             folder = root / factor.name / value_label(value)
             if factor.kind == "participant":
                 run(folder, (factor.condition,), params={factor.name: value})
+            elif factor.kind == "apparatus":
+                run(folder, ("manual", factor.condition), apparatus=apparatus(factor, value))
             else:
                 run(folder, ("manual", factor.condition), session=session_overrides(factor, value, policy.env_config))
             if progress is not None:
@@ -236,6 +260,10 @@ class FactorResult:
     T_other: tuple[float, ...]
     complete: tuple[str, ...]
     """Per value: "complete/procedures" of the condition set against manual."""
+    fig2b_rmse_mm: tuple[float, ...] = ()
+    """Per value: Fig. 2(b)'s RMSE (gripper against the mapped controller signal), the condition set against manual."""
+    tracking_rmse_mm: tuple[float, ...] = ()
+    """Per value: the apparatus's error (reported controller against the true hand), RMS, same condition."""
 
     def reduction(self, metric: str) -> tuple[float, ...]:
         """Reduction (%) of "M" or "T" against manual, per value."""
@@ -256,6 +284,8 @@ class FactorResult:
             "reduction_pct": {"M": self.reduction("M"), "T": self.reduction("T")},
             "break_even": {"M": self.break_even("M"), "T": self.break_even("T")},
             "complete": self.complete,
+            "fig2b_rmse_mm": self.fig2b_rmse_mm,
+            "tracking_rmse_mm": self.tracking_rmse_mm,
         }
 
 
@@ -283,6 +313,12 @@ def _means(folder: pathlib.Path, condition: str) -> tuple[float, float, str]:
     return float(np.mean([r.M_mm for r in rows])), float(np.mean(t)) if t else math.nan, complete
 
 
+def _rmse(folder: pathlib.Path, condition: str) -> tuple[float, float]:
+    """(Fig. 2(b)'s pooled RMSE, the mean tracking RMSE of the apparatus) of one condition (mm)."""
+    study = load_study(folder)
+    return study_correspondence(study, condition)["rmse_mm"], tracking_errors(study).get(condition, math.nan)
+
+
 def read_sweep(sweep_dir: str | pathlib.Path) -> tuple[dict, list[FactorResult]]:
     """A finished sweep's spec and one `FactorResult` per factor, recomputed from the session logs."""
     root = pathlib.Path(sweep_dir)
@@ -297,11 +333,12 @@ def read_sweep(sweep_dir: str | pathlib.Path) -> tuple[dict, list[FactorResult]]
     results = []
     for factor in factors:
         shared = _means(root / "manual", "manual") if factor.kind == "participant" else None
-        cells = []
+        cells, rmse = [], []
         for value in factor.values:
             folder = root / factor.name / value_label(value)
             manual = shared if shared is not None else _means(folder, "manual")
             cells.append((manual, _means(folder, factor.condition)))
+            rmse.append(_rmse(folder, factor.condition))
         results.append(
             FactorResult(
                 factor,
@@ -310,6 +347,8 @@ def read_sweep(sweep_dir: str | pathlib.Path) -> tuple[dict, list[FactorResult]]
                 T_manual=tuple(m[1] for m, _ in cells),
                 T_other=tuple(o[1] for _, o in cells),
                 complete=tuple(o[2] for _, o in cells),
+                fig2b_rmse_mm=tuple(r[0] for r in rmse),
+                tracking_rmse_mm=tuple(r[1] for r in rmse),
             )
         )
     return spec, results
@@ -347,6 +386,16 @@ def format_sweep(spec: dict, results: Sequence[FactorResult]) -> str:
             f"  break-even: T at {_break_even_text(r.break_even('T'), f.unit)}; "
             f"M at {_break_even_text(r.break_even('M'), f.unit)}"
         )
+        if f.kind == "apparatus":
+            lines += [
+                f"  RMSE (mm), {other}: Fig. 2(b), the gripper against the controller signal;",
+                "  tracking, the controller signal against the true hand",
+                f"{'value':>8} {'Fig. 2(b)':>9} {'tracking':>10}",
+            ]
+            lines += [
+                f"{value:>7g}{'*' if math.isclose(value, f.default) else ' '} {fig:>9.2f} {track:>10.2f}"
+                for value, fig, track in zip(f.values, r.fig2b_rmse_mm, r.tracking_rmse_mm, strict=True)
+            ]
     lines.append("")
     lines.append("* the default value")
     return "\n".join(lines)
