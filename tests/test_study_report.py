@@ -111,12 +111,29 @@ def test_table1_by_hand(tmp_path):
     assert "SIMULATED" not in text and "329 / 136 / 58.7 %" in text
 
 
+def test_resets_as_moves_by_hand(tmp_path):
+    study = make_study(tmp_path / "study", simulated=False)
+    # Each leg starts the tool at x = 50 and ends it 0.5 x travel further: the reset before a
+    # leg is half the previous leg's travel at the tool, its travel at the controller at scale 0.5.
+    # A manual: resets of 50, 50 mm -> 200 controller mm; B: 50, 45 -> 190 mm.
+    # Fitts: 0.15 + 0.22 log2(2 D / 10) s (above the 150 mm/s floor of 1.875 D / 150).
+    fitts = [0.15 + 0.22 * math.log2(2 * d / 10) for d in (50.0, 50.0, 50.0, 45.0)]
+    table = report_lib.resets_table(study)
+    assert table["manual"]["M_mm"] == pytest.approx(((330 + 200) + (300 + 190)) / 2)
+    assert table["manual"]["T_s"] == pytest.approx(((32 + fitts[0] + fitts[1]) + (28 + fitts[2] + fitts[3])) / 2)
+    assert table["manual"]["reset_M_mm"] == pytest.approx(195.0)
+    # semi: A resets 20, 25 mm; B 20, 20 -> (90 + 80) / 2 = 85 controller mm on average.
+    assert table["semi"]["reset_M_mm"] == pytest.approx(85.0)
+    text = report_lib.format_resets_table(table, simulated=False)
+    assert "reduction" in text and max(len(line) for line in text.splitlines()) <= 80
+
+
 def test_a_simulated_study_is_labelled_in_every_artefact(tmp_path):
     make_study(tmp_path / "study", simulated=True)
     plot = tmp_path / "fig2b.png"
     text, data = report_lib.report(tmp_path / "study", plot)
     headers = [line for line in text.splitlines() if "Table 1" in line or "per participant" in line or "Fig. 2" in line]
-    assert len(headers) == 3 and all(line.startswith("SIMULATED") for line in headers)
+    assert len(headers) == 4 and all(line.startswith("SIMULATED") for line in headers)
     assert text.splitlines()[0].startswith("SIMULATED") and data["table1"]["simulated"]
     assert data["plot"]["title"].startswith("SIMULATED")
     assert plot.is_file() and plot.stat().st_size > 10_000

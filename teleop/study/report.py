@@ -27,6 +27,7 @@ from teleop.config import MappingConfig
 from teleop.session_log import read_log, trial_metrics
 from teleop.study.phases import PHASES, procedure_phases
 from teleop.study.protocol import Leg, LegResult, ProcedureMetrics, procedure_metrics, protocol_legs
+from teleop.study.resets import DEFAULT_RESET_MODEL, ResetModel, reset_moves
 from teleop.study.results import PAPER_TABLE1, SessionRecord, Study, load_study
 
 _TITLES = {"manual": "Manual", "semi": "Semi-autonomous", "semi-feedback": "Semi-auto. + feedback"}
@@ -233,7 +234,9 @@ def format_table1(table: Table1, study_path: str | pathlib.Path = "") -> str:
     if "semi-feedback" in table.T:
         lines += [
             "",
-            f"{label}grasp-pose feedback at the handover (the paper's future work): "
+            f"{label}grasp-pose feedback at the handover (the paper's future work"
+            + ("; its simulated effect is the assumed feedback_factor" if table.simulated else "")
+            + "): "
             f"T {table.T['semi-feedback'].format()} s with it"
             + (f", {table.T['semi'].format()} s without it" if "semi" in table.T else "")
             + f"; reduction against manual {_pct(table.reduction('T', 'semi-feedback'))}"
@@ -251,6 +254,60 @@ def format_table1(table: Table1, study_path: str | pathlib.Path = "") -> str:
             f"{r.participant:<14}{r.condition:<16}{r.M_mm:>10.1f}{t:>10}{f'{r.complete}/{r.procedures}':>12}"
             f"{r.reseats:>11}"
         )
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------
+# Table 1 with the resets as moves
+# ---------------------------------------------------------------------------------------
+def resets_table(study: Study, model: ResetModel = DEFAULT_RESET_MODEL) -> dict[str, dict[str, float]]:
+    """Per condition: Table 1's means of M and T with each reset between legs made as a move
+    (`teleop.study.resets`), and the resets' own share."""
+    per_participant: dict[tuple[str, str], list[tuple[float, float | None, float, float]]] = {}
+    for session in study.sessions:
+        if not session.log_path.is_file():
+            continue
+        records = read_log(session.log_path)
+        mapping = mapping_from_log(records)
+        moves = reset_moves(records, mapping.scale, mapping.max_speed_mm_s, model)
+        legs = legs_from_log(records)
+        for procedure in procedure_metrics(legs):
+            trials = [leg.trial for leg in legs if leg.leg.procedure == procedure.procedure]
+            m = sum(moves.get(t, (0.0, 0.0))[0] for t in trials)
+            t = sum(moves.get(t, (0.0, 0.0))[1] for t in trials)
+            per_participant.setdefault((session.participant, session.condition), []).append(
+                (procedure.M_mm + m, None if procedure.T_s is None else procedure.T_s + t, m, t)
+            )
+    out = {}
+    for condition in study.conditions():
+        rows = [v for (_, c), v in per_participant.items() if c == condition]
+        if not rows:
+            continue
+        done = [[r for r in procedures if r[1] is not None] for procedures in rows]
+        out[condition] = {
+            "M_mm": float(np.mean([np.mean([r[0] for r in procedures]) for procedures in rows])),
+            "T_s": float(np.mean([np.mean([r[1] for r in d]) for d in done if d])) if any(done) else math.nan,
+            "reset_M_mm": float(np.mean([np.mean([r[2] for r in procedures]) for procedures in rows])),
+            "reset_T_s": float(np.mean([np.mean([r[3] for r in procedures]) for procedures in rows])),
+        }
+    return out
+
+
+def format_resets_table(table: dict[str, dict[str, float]], simulated: bool) -> str:
+    """`resets_table` as text, with the reductions against manual."""
+    label = "SIMULATED " if simulated else ""
+    lines = [
+        f"{label}Table 1 with each reset made as a move (teleop.study.resets):",
+        f"{'condition':<16}{'M (mm)':>10}{'T (s)':>10}{'resets: M':>12}{'T':>8}",
+    ]
+    for condition, row in table.items():
+        lines.append(
+            f"{condition:<16}{row['M_mm']:>10.1f}{row['T_s']:>10.1f}{row['reset_M_mm']:>12.1f}{row['reset_T_s']:>8.1f}"
+        )
+    if "manual" in table and "semi" in table:
+        m = reduction_pct(table["manual"]["M_mm"], table["semi"]["M_mm"])
+        t = reduction_pct(table["manual"]["T_s"], table["semi"]["T_s"])
+        lines.append(f"{'reduction':<16}{_pct(m):>10}{_pct(t):>10}")
     return "\n".join(lines)
 
 
@@ -519,7 +576,9 @@ def report(study_dir: str | pathlib.Path, plot: str | pathlib.Path | None = None
     excluded = excluded_sessions(study)
     phases = phase_table(study)
     text += "\n\n" + format_phase_table(phases)
-    data = {"table1": table.as_dict(), "phases": phases.as_dict(), "correspondence": {}}
+    with_resets = resets_table(study)
+    text += "\n\n" + format_resets_table(with_resets, study.simulated)
+    data = {"table1": table.as_dict(), "phases": phases.as_dict(), "with_resets": with_resets, "correspondence": {}}
     data["excluded"] = [{"session": str(s.path), "reason": why} for s, why in excluded]
     label = "SIMULATED " if study.simulated else ""
     lines = []
