@@ -31,12 +31,12 @@ TRAINED = next((path for path in SHIPPED if path.exists()), SHIPPED[0])
 
 
 @pytest.fixture(scope="module")
-def policy(tmp_path_factory):
+def policy_path(tmp_path_factory):
     """The trained policy if it is committed, else freshly initialised params of the CPU preset's network."""
-    from train.checkpoint import export_policy, load_policy
+    from train.checkpoint import export_policy
 
     if TRAINED.exists():
-        return load_policy(TRAINED)
+        return TRAINED
     from train.config import PRESETS
     from train.networks import QNetwork
 
@@ -46,7 +46,14 @@ def policy(tmp_path_factory):
     params = QNetwork(config.network, 27).init(jax.random.PRNGKey(7), obs)
     path = tmp_path_factory.mktemp("study") / "policy"
     export_policy(path, jax.device_get(params), config, {"note": "fresh params, for tests"})
-    return load_policy(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def policy(policy_path):
+    from train.checkpoint import load_policy
+
+    return load_policy(policy_path)
 
 
 @pytest.fixture(scope="module")
@@ -237,3 +244,16 @@ def test_the_simulated_hand_reaches_the_runtime_through_the_apparatus(study):
     text, data = report(root)
     assert "SIMULATED tracking: RMS error of the controller signal" in text
     assert set(data["tracking_rmse_mm"]) == {"manual", "semi", "semi-feedback"}
+
+
+def test_worker_processes_give_the_same_study(study, policy, policy_path, tmp_path):
+    root, _ = study
+    folders = simulate_study(
+        tmp_path / "parallel", 2, policy, repeats=1, feedback="off", seed=5, time_limit_s=40.0,
+        policy_path=policy_path, workers=2, progress=None,
+    )  # fmt: skip
+    assert len(folders) == 4
+    for folder in folders:
+        twin = root / folder.parent.name / folder.name
+        summary = json.loads((folder / "results.json").read_text())["summary"]
+        assert summary == json.loads((twin / "results.json").read_text())["summary"]

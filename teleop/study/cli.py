@@ -5,7 +5,7 @@
         [--feedback on|off] [--study-dir DIR] [--repeats 9] [--checkpoint PATH]
         [--headless] [--record out.mp4] ...
     mjx-peg study simulate --participants N --study-dir DIR [--repeats 9]
-        [--feedback on|off|both] [--apparatus tracked|ideal]
+        [--feedback on|off|both] [--apparatus tracked|ideal] [--workers N]
     mjx-peg study sweep --sweep-dir DIR [--factor NAME ...] [--values 0,1,2]
         [--participants 2] [--repeats 2]
     mjx-peg study report STUDY_DIR|SWEEP_DIR [--plot fig.png] [--json out.json]
@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import pathlib
 import sys
 import time
@@ -294,6 +295,20 @@ def _make_device(args, model, mapping, clock, condition):
 # ---------------------------------------------------------------------------------------
 # study simulate
 # ---------------------------------------------------------------------------------------
+DEFAULT_WORKERS = max(1, min(4, os.cpu_count() or 1))
+"""Processes that share the simulated participants unless `--workers` says otherwise."""
+
+
+def add_workers_argument(parser: argparse.ArgumentParser) -> None:
+    """`--workers N`: processes that share the simulated sessions."""
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=DEFAULT_WORKERS,
+        help=f"processes sharing the simulated participants (default here: {DEFAULT_WORKERS})",
+    )
+
+
 def _simulate_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="mjx-peg study simulate", description="Simulated participants, headless, on CPU.")
     parser.add_argument("--participants", type=int, required=True, help="how many simulated participants")
@@ -303,6 +318,7 @@ def _simulate_parser() -> argparse.ArgumentParser:
     parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the participants and the trial starts")
     parser.add_argument("--time-limit", type=float, default=60.0, help="seconds per leg before it fails")
+    add_workers_argument(parser)
     parser.add_argument(
         "--apparatus",
         choices=("tracked", "ideal"),
@@ -327,6 +343,8 @@ def simulate_main(argv: list[str]) -> int:
     conditions_for(args.feedback)
     if args.time_limit <= 0:
         raise _usage_error("--time-limit: must be positive")
+    if args.workers < 1:
+        raise _usage_error(f"--workers: must be at least 1, got {args.workers}")
     results_lib.open_study(args.study_dir, simulated=True)
     policy, path = _load_policy(args.checkpoint)
     start = time.perf_counter()
@@ -340,6 +358,7 @@ def simulate_main(argv: list[str]) -> int:
         time_limit_s=args.time_limit,
         policy_path=path,
         apparatus=DEFAULT_APPARATUS if args.apparatus == "tracked" else None,
+        workers=args.workers,
     )
     print(f"SIMULATED study: {time.perf_counter() - start:.0f} s wall\n")
     text, _ = report(args.study_dir)
@@ -374,6 +393,7 @@ def _sweep_parser() -> argparse.ArgumentParser:
     parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the participants and the trial starts")
     parser.add_argument("--time-limit", type=float, default=60.0, help="seconds per leg before it fails")
+    add_workers_argument(parser)
     parser.add_argument("--plot", type=pathlib.Path, help="where to save the plot (default: SWEEP_DIR/sweep.png)")
     parser.add_argument("--no-plot", action="store_true", help="print the tables only")
     return parser
@@ -416,6 +436,8 @@ def sweep_main(argv: list[str]) -> int:
     protocol_legs(args.repeats)
     if args.time_limit <= 0:
         raise _usage_error("--time-limit: must be positive")
+    if args.workers < 1:
+        raise _usage_error(f"--workers: must be at least 1, got {args.workers}")
     root = args.sweep_dir
     if root.exists() and (not root.is_dir() or any(root.iterdir())):
         raise _usage_error(f"--sweep-dir {root}: exists and is not empty; choose a new folder (nothing is overwritten)")
@@ -435,6 +457,7 @@ def sweep_main(argv: list[str]) -> int:
         seed=args.seed,
         time_limit_s=args.time_limit,
         policy_path=path,
+        workers=args.workers,
     )
     print()
     print(_sweep_report(root, None if args.no_plot else (args.plot or root / "sweep.png"))[0])

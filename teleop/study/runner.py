@@ -165,6 +165,7 @@ def simulate_study(
     policy_path: str | pathlib.Path | None = None,
     autopilot: Autopilot | None = None,
     apparatus: ApparatusConfig | None = DEFAULT_APPARATUS,
+    workers: int = 1,
     progress: Callable[[str], None] | None = print,
 ) -> list[pathlib.Path]:
     """Runs N simulated participants through the protocol in every condition (headless, CPU).
@@ -174,7 +175,7 @@ def simulate_study(
     (ring yaws, tool starts) and the participant's own seed, so they differ only by the condition.
     New participants get IDs not yet in the folder (sim01, sim02, ...), so nothing is overwritten.
     The participants' hands reach the runtime through `apparatus` (a depth camera and IMU
-    model), or directly with None.
+    model), or directly with None. `workers` processes share the participants (`run_jobs`).
 
     Returns:
         The session folders written.
@@ -186,24 +187,100 @@ def simulate_study(
     if policy is None:
         raise ValueError("--checkpoint: the simulated study's semi-autonomous condition needs a policy")
     root = results_lib.open_study(study_dir, simulated=True)
-    autopilot = autopilot if autopilot is not None else make_autopilot(policy)
-    folders = []
-    for number, participant in enumerate(_free_ids(root, participants)):
-        folders += simulate_participant(
-            root,
-            participant,
-            number,
-            conditions,
-            policy,
-            autopilot,
-            repeats=repeats,
-            seed=seed,
-            time_limit_s=time_limit_s,
-            policy_path=policy_path,
-            apparatus=apparatus,
-            progress=progress,
+    jobs = [
+        ParticipantJob(
+            root, participant, int(participant.removeprefix("sim")) - 1, conditions,
+            dict(repeats=repeats, seed=seed, time_limit_s=time_limit_s, apparatus=apparatus),
         )
+        for participant in _free_ids(root, participants)
+    ]  # fmt: skip
+    return run_jobs(jobs, policy, policy_path, autopilot=autopilot, workers=workers, progress=progress)
+
+
+@dataclasses.dataclass(frozen=True)
+class ParticipantJob:
+    """One simulated participant in some conditions: the arguments of `simulate_participant`."""
+
+    study_dir: pathlib.Path
+    participant: str
+    number: int
+    conditions: tuple[str, ...]
+    options: dict
+    """`simulate_participant`'s keyword arguments (repeats, seed, time_limit_s, params, session, apparatus)."""
+
+
+def run_jobs(
+    jobs: Sequence[ParticipantJob],
+    policy,
+    policy_path: str | pathlib.Path | None,
+    *,
+    autopilot: Autopilot | None = None,
+    workers: int = 1,
+    progress: Callable[[str], None] | None = print,
+    on_done: Callable[[ParticipantJob], None] | None = None,
+) -> list[pathlib.Path]:
+    """Runs the jobs here, or in `workers` processes that each load the policy from `policy_path`.
+
+    `on_done` is told of each job when it is finished.
+
+    The results do not depend on `workers`: each participant's draws are seeded by its number.
+    With several workers the progress lines of a participant come when it is done.
+    """
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers: must be at least 1, got {workers!r}")
+    workers = min(workers, len(jobs))
+    if workers <= 1 or policy_path is None:
+        autopilot = autopilot if autopilot is not None else make_autopilot(policy)
+        folders = []
+        for job in jobs:
+            folders += _run_job(job, policy, autopilot, policy_path, progress)
+            if on_done is not None:
+                on_done(job)
+        return folders
+    import concurrent.futures
+    import multiprocessing
+
+    folders = []
+    context = multiprocessing.get_context("spawn")  # JAX's threads do not survive a fork
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        futures = {pool.submit(_job_in_worker, str(policy_path), job): job for job in jobs}
+        for future in concurrent.futures.as_completed(futures):
+            job_folders, lines = future.result()
+            folders += job_folders
+            for line in lines if progress is not None else ():
+                progress(line)
+            if on_done is not None:
+                on_done(futures[future])
     return folders
+
+
+def _run_job(job: ParticipantJob, policy, autopilot, policy_path, progress) -> list[pathlib.Path]:
+    return simulate_participant(
+        job.study_dir,
+        job.participant,
+        job.number,
+        job.conditions,
+        policy,
+        autopilot,
+        policy_path=policy_path,
+        progress=progress,
+        **job.options,
+    )
+
+
+_WORKER: dict = {}
+
+
+def _job_in_worker(policy_path: str, job: ParticipantJob) -> tuple[list[pathlib.Path], list[str]]:
+    """A worker process's job: the policy and its compiled autopilot are loaded once per process."""
+    if _WORKER.get("path") != policy_path:
+        from train.checkpoint import load_policy
+
+        policy = load_policy(policy_path)
+        _WORKER.update(path=policy_path, policy=policy, autopilot=make_autopilot(policy))
+    lines: list[str] = []
+    folders = _run_job(job, _WORKER["policy"], _WORKER["autopilot"], policy_path, lines.append)
+    return folders, lines
 
 
 def make_autopilot(policy) -> Autopilot:

@@ -38,7 +38,7 @@ from teleop.study.apparatus import DEFAULT_APPARATUS, ApparatusConfig
 from teleop.study.operator_model import ParticipantParams
 from teleop.study.protocol import protocol_legs
 from teleop.study.report import load_study, participant_rows, reduction_pct, study_correspondence, tracking_errors
-from teleop.study.runner import make_autopilot, simulate_participant
+from teleop.study.runner import ParticipantJob, run_jobs
 
 WIDTH = 80
 """Columns of the printed sweep."""
@@ -184,9 +184,13 @@ def run_sweep(
     time_limit_s: float = 60.0,
     policy_path: str | pathlib.Path | None = None,
     autopilot=None,
+    workers: int = 1,
     progress: Callable[[str], None] | None = print,
 ) -> pathlib.Path:
     """Runs the sweep into a new folder; returns the path of its sweep.json.
+
+    `workers` processes share the simulated sessions (`runner.run_jobs`); the results do not
+    depend on how many.
 
     Raises:
         ValueError: `sweep_dir` exists and is not empty, or a value cannot be run (nothing is
@@ -204,17 +208,36 @@ def run_sweep(
         for value in factor.values:
             check_factor_value(factor, value, policy.env_config)
     root.mkdir(parents=True, exist_ok=True)
-    autopilot = autopilot if autopilot is not None else make_autopilot(policy)
-    ids = [f"sim{n + 1:02d}" for n in range(participants)]
-    common = dict(
-        repeats=repeats, seed=seed, time_limit_s=time_limit_s, policy_path=policy_path, progress=None
-    )  # fmt: skip
-
-    def run(folder: pathlib.Path, conditions, **overrides) -> None:
+    options = dict(repeats=repeats, seed=seed, time_limit_s=time_limit_s)
+    groups: list[tuple[str, pathlib.Path, tuple[str, ...], dict]] = []
+    if any(f.kind == "participant" for f in factors):
+        groups.append(("the shared manual condition", root / "manual", ("manual",), {}))
+    for factor in factors:
+        for value in factor.values:
+            if factor.kind == "participant":
+                conditions, overrides = (factor.condition,), {"params": {factor.name: value}}
+            elif factor.kind == "apparatus":
+                conditions, overrides = ("manual", factor.condition), {"apparatus": apparatus(factor, value)}
+            else:
+                conditions = ("manual", factor.condition)
+                overrides = {"session": session_overrides(factor, value, policy.env_config)}
+            folder = root / factor.name / value_label(value)
+            groups.append((f"{factor.name} = {value:g}", folder, conditions, overrides))
+    jobs, remaining = [], {}
+    for _, folder, conditions, overrides in groups:
         study = results_lib.open_study(folder, simulated=True)
-        for number, participant in enumerate(ids):
-            simulate_participant(study, participant, number, conditions, policy, autopilot, **overrides, **common)
+        for number in range(participants):
+            jobs.append(ParticipantJob(study, f"sim{number + 1:02d}", number, conditions, {**options, **overrides}))
+            remaining[study] = remaining.get(study, 0) + 1
+    labels = {folder: label for label, folder, _, _ in groups}
+    start = time.perf_counter()
 
+    def done(job: ParticipantJob) -> None:
+        remaining[job.study_dir] -= 1
+        if remaining[job.study_dir] == 0 and progress is not None:
+            progress(f"SIMULATED sweep: {labels[job.study_dir]}, {time.perf_counter() - start:.0f} s wall")
+
+    run_jobs(jobs, policy, policy_path, autopilot=autopilot, workers=workers, progress=None, on_done=done)
     spec = {
         "simulated": True,
         "participants": participants,
@@ -222,23 +245,8 @@ def run_sweep(
         "seed": seed,
         "policy": None if policy_path is None else str(policy_path),
         "factors": [dataclasses.asdict(f) for f in factors],
+        "workers": workers,
     }
-    start = time.perf_counter()
-    if any(f.kind == "participant" for f in factors):
-        run(root / "manual", ("manual",))
-        if progress is not None:
-            progress(f"SIMULATED sweep: the shared manual condition, {time.perf_counter() - start:.0f} s wall")
-    for factor in factors:
-        for value in factor.values:
-            folder = root / factor.name / value_label(value)
-            if factor.kind == "participant":
-                run(folder, (factor.condition,), params={factor.name: value})
-            elif factor.kind == "apparatus":
-                run(folder, ("manual", factor.condition), apparatus=apparatus(factor, value))
-            else:
-                run(folder, ("manual", factor.condition), session=session_overrides(factor, value, policy.env_config))
-            if progress is not None:
-                progress(f"SIMULATED sweep: {factor.name} = {value:g}, {time.perf_counter() - start:.0f} s wall")
     spec["wall_s"] = round(time.perf_counter() - start, 1)
     path = root / "sweep.json"
     path.write_text(json.dumps(spec, indent=2))
