@@ -172,6 +172,7 @@ def sweep(policy, autopilot, tmp_path_factory):
         dataclasses.replace(sweep_lib.FACTORS["scale"], values=(0.25, 1.0)),
         dataclasses.replace(sweep_lib.FACTORS["region_a_dx_mm"], values=(-30.0, 0.0)),
         dataclasses.replace(sweep_lib.FACTORS["position_noise_mm"], values=(0.0, 2.0)),
+        dataclasses.replace(sweep_lib.FACTORS["grip_s"], values=(0.18, 0.45)),
     ]
     root = tmp_path_factory.mktemp("sweep") / "sweep"
     sweep_lib.run_sweep(root, policy, factors, participants=1, repeats=1, seed=3, autopilot=autopilot)
@@ -180,9 +181,9 @@ def sweep(policy, autopilot, tmp_path_factory):
 
 def test_sweep_effects_have_their_signs(sweep):
     _, spec, results = sweep
-    identify, scale, region, noise = results
+    identify, scale, region, noise, grip = results
     assert spec["simulated"] is True and [r.factor.name for r in results] == [
-        "identify_base_s", "scale", "region_a_dx_mm", "position_noise_mm"
+        "identify_base_s", "scale", "region_a_dx_mm", "position_noise_mm", "grip_s"
     ]  # fmt: skip
     # The identification runs only in the semi-autonomous condition: the manual one is shared,
     # and three legs with 2.4 s more each take several seconds longer.
@@ -197,6 +198,8 @@ def test_sweep_effects_have_their_signs(sweep):
     # mostly the latency's while it moves), and the gripper follows a noisier signal.
     assert noise.tracking_rmse_mm[1] > noise.tracking_rmse_mm[0]
     assert noise.fig2b_rmse_mm[1] > noise.fig2b_rmse_mm[0] + 0.1
+    # The grip time is in both conditions: the manual one is run for each value, and slows.
+    assert grip.T_manual[1] > grip.T_manual[0] + 0.5 and grip.T_other[1] > grip.T_other[0] + 0.5
     # Every run completed (the policy handles starts nearer the board).
     assert all(c == "1/1" for r in results for c in r.complete)
 

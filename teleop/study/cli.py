@@ -15,9 +15,11 @@
 instruction is printed and shown in the window, each leg starts when the
 participant presses Enter, and the summary stays on screen until the window is
 closed. `simulate` runs simulated participants (`teleop.study.operator_model`)
-headless; `sweep` runs them once per value of an assumed operator parameter or
-a scene factor (`teleop.study.sweep`); `report` prints Table 1 and its M and T
-by phase and saves Fig. 2(b), or, for a sweep, its tables and break-evens.
+headless, their hands seen through a model of the tracking apparatus; `sweep`
+runs them once per value of an assumed operator parameter, a scene factor or an
+apparatus parameter (`teleop.study.sweep`); `report` prints Table 1, its M and
+T by phase and with the resets as moves, and saves Fig. 2(b); for a sweep, its
+tables and break-evens, and its plot.
 Results go to STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten.
 Bad input: exit status 2 with a one-line message naming it.
 """

@@ -5,8 +5,9 @@ participants (each drawn as `runner.simulate_study` draws it, the swept paramete
 all of them), the same trial starts, the same policy. Two kinds of factor:
 
 - **assumed operator parameters** (`ASSUMED`): the identification after the handover, its
-  probe, the patience with AUTO, and the feedback's effect. They change only the
-  semi-autonomous conditions, so the manual condition is run once and shared.
+  probe, the patience with AUTO, and the feedback's effect change only the semi-autonomous
+  conditions, so the manual condition is run once and shared; the Fitts slopes and the grip
+  time (values chosen inside the sources' ranges, or assumed) change both, run per value.
 - **the scene's scale** (`SCENE`): the motion scaling (tool mm per controller mm) and where
   region A lies (moved along x, towards the board); both conditions are run for each value.
 - **the apparatus** (`APPARATUS`): the depth camera's noise and latency
@@ -58,6 +59,13 @@ class Factor:
     condition: str
     """The condition set against manual: "semi", or "semi-feedback" for the feedback's effect."""
     what: str
+    manual_too: bool = False
+    """A participant parameter that also changes the manual condition (run again for each value)."""
+
+    @property
+    def shared_manual(self) -> bool:
+        """The manual condition does not depend on this factor: it is run once and shared."""
+        return self.kind == "participant" and not self.manual_too
 
     @property
     def default(self) -> float:
@@ -90,6 +98,18 @@ ASSUMED: tuple[Factor, ...] = (
         "feedback_factor", (0.15, 0.35, 0.6, 1.0), "", "participant", "semi-feedback",
         "identification time with the grasp pose shown, as a fraction of it without (assumed: "
         "the feedback condition's effect is this number)",
+    ),
+    Factor(
+        "fitts_b_s_per_bit", (0.12, 0.22, 0.35), "s/bit", "participant", "semi",
+        "Fitts' slope, over the range the sources span (the value chosen in it is assumed)", manual_too=True,
+    ),
+    Factor(
+        "rotation_b_s_per_bit", (0.08, 0.15, 0.25), "s/bit", "participant", "semi",
+        "slope of the roll's index of difficulty (its value is assumed)", manual_too=True,
+    ),
+    Factor(
+        "grip_s", (0.18, 0.3, 0.45), "s", "participant", "semi",
+        "time to close or open the grip (assumed)", manual_too=True,
     ),
 )  # fmt: skip
 SCENE: tuple[Factor, ...] = (
@@ -210,12 +230,13 @@ def run_sweep(
     root.mkdir(parents=True, exist_ok=True)
     options = dict(repeats=repeats, seed=seed, time_limit_s=time_limit_s)
     groups: list[tuple[str, pathlib.Path, tuple[str, ...], dict]] = []
-    if any(f.kind == "participant" for f in factors):
+    if any(f.shared_manual for f in factors):
         groups.append(("the shared manual condition", root / "manual", ("manual",), {}))
     for factor in factors:
         for value in factor.values:
             if factor.kind == "participant":
-                conditions, overrides = (factor.condition,), {"params": {factor.name: value}}
+                conditions = (factor.condition,) if factor.shared_manual else ("manual", factor.condition)
+                overrides = {"params": {factor.name: value}}
             elif factor.kind == "apparatus":
                 conditions, overrides = ("manual", factor.condition), {"apparatus": apparatus(factor, value)}
             else:
@@ -340,7 +361,7 @@ def read_sweep(sweep_dir: str | pathlib.Path) -> tuple[dict, list[FactorResult]]
         raise ValueError(f"{path}: malformed ({error})") from None
     results = []
     for factor in factors:
-        shared = _means(root / "manual", "manual") if factor.kind == "participant" else None
+        shared = _means(root / "manual", "manual") if factor.shared_manual else None
         cells, rmse = [], []
         for value in factor.values:
             folder = root / factor.name / value_label(value)
