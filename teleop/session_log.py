@@ -156,6 +156,30 @@ def _record_problem(record) -> str | None:
                 return f"controller position_mm must be 3 numbers, got {position!r}"
         if not isinstance(record.get("events", []), list):
             return "events must be a list"
+    if record["type"] in ("tick", "trial_start"):
+        problem = _pose_problem(record)
+        if problem is not None:
+            return problem
+    return None
+
+
+def _is_point(value) -> bool:
+    return isinstance(value, list) and len(value) == 3 and all(_is_number(v) for v in value)
+
+
+def _pose_problem(record: dict) -> str | None:
+    """What is wrong with a tick's or trial start's ring and tool fields, where present (the study reads them)."""
+    if record.get("ring_mm") is not None and not _is_point(record["ring_mm"]):
+        return f"ring_mm must be 3 numbers, got {record['ring_mm']!r}"
+    tool = record.get("tool")
+    if tool is None:
+        return None
+    if not isinstance(tool, dict):
+        return f"tool must be an object, got {tool!r}"
+    if tool.get("position_mm") is not None and not _is_point(tool["position_mm"]):
+        return f"tool position_mm must be 3 numbers, got {tool['position_mm']!r}"
+    if tool.get("jaw_deg") is not None and not _is_number(tool["jaw_deg"]):
+        return f"tool jaw_deg must be a number, got {tool['jaw_deg']!r}"
     return None
 
 

@@ -300,6 +300,9 @@ def test_session_log_records_of_the_wrong_shape_name_their_line(tmp_path):
         '{"type": "tick", "t": "x"}': "line 2: t must be a number, got 'x'",
         '{"type": "tick", "t": 0.1, "controller": 5}': "line 2: controller must be an object or null",
         '{"type": "tick", "t": 0.1, "controller": {"position_mm": [1, 2]}}': "position_mm must be 3 numbers",
+        '{"type": "tick", "t": 0.1, "ring_mm": [0, "a", 2]}': "line 2: ring_mm must be 3 numbers",
+        '{"type": "tick", "t": 0.1, "tool": {"jaw_deg": "open"}}': "line 2: tool jaw_deg must be a number",
+        '{"type": "trial_start", "t": 0.1, "tool": {"position_mm": [1]}}': "line 2: tool position_mm must be 3",
     }
     for line, message in cases.items():
         log.write_text('{"type": "header", "t": 0.0}\n' + line + "\n" + '{"type": "trial_end", "t": 1.0}\n')

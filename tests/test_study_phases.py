@@ -68,3 +68,9 @@ def test_a_trial_that_never_lifts_the_ring_has_no_carry_or_place():
     assert tick_phases(ticks, [0.0, 0.0, 8.0]) == ["auto", "auto", "to grasp", "to grasp", "grasp", "grasp"]
     ticks[4]["tool"]["jaw_deg"] = ticks[5]["tool"]["jaw_deg"] = 30.0  # and the jaws never close
     assert tick_phases(ticks, [0.0, 0.0, 8.0]) == ["auto", "auto"] + ["to grasp"] * 4
+
+
+def test_a_log_without_the_ring_or_the_jaws_is_named():
+    ticks = [{"type": "tick", "trial": 4, "t": 0.5, "tool": {"jaw_deg": 10.0}}]
+    with pytest.raises(ValueError, match=r"trial 4, tick at t = 0.5: no ring_mm or tool jaw_deg"):
+        tick_phases(ticks, [0.0, 0.0, 8.0])

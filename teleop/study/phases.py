@@ -48,6 +48,12 @@ def tick_phases(ticks: Sequence[dict], ring_start_mm: Sequence[float]) -> list[s
     n = len(ticks)
     if n == 0:
         return []
+    for tick in ticks:
+        if tick.get("ring_mm") is None or (tick.get("tool") or {}).get("jaw_deg") is None:
+            raise ValueError(
+                f"trial {tick.get('trial')}, tick at t = {tick.get('t')}: no ring_mm or tool jaw_deg; "
+                "the phases need both (a log from an older runtime?)"
+            )
     ring = np.asarray([t["ring_mm"] for t in ticks], float)
     jaw = np.asarray([t["tool"]["jaw_deg"] for t in ticks], float)
     lifted = np.flatnonzero(ring[:, 2] > float(ring_start_mm[2]) + LIFT_MM)
