@@ -164,7 +164,7 @@ def _record_problem(record) -> str | None:
 
 
 def _is_point(value) -> bool:
-    return isinstance(value, list) and len(value) == 3 and all(_is_number(v) for v in value)
+    return type(value) is list and len(value) == 3 and all(type(v) in _NUMBERS for v in value)
 
 
 def _pose_problem(record: dict) -> str | None:
@@ -183,8 +183,12 @@ def _pose_problem(record: dict) -> str | None:
     return None
 
 
+_NUMBERS = (int, float)
+"""The exact types of JSON numbers as `json` reads them (bool is not one of them)."""
+
+
 def _is_number(value) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    return type(value) in _NUMBERS or (isinstance(value, int | float) and not isinstance(value, bool))
 
 
 # ---------------------------------------------------------------------------------------
@@ -220,11 +224,11 @@ def controller_steps_mm(records: Iterable[dict], min_step_mm: float = TRAVEL_DEA
         step = 0.0
         controller = record.get("controller")
         if controller and controller.get("position_mm") is not None:
-            position = np.asarray(controller["position_mm"], float)
+            position = [float(v) for v in controller["position_mm"]]
             if last is None:
                 last = position
             else:
-                distance = float(np.linalg.norm(position - last))
+                distance = math.dist(position, last)
                 if distance >= min_step_mm:
                     step, last = distance, position
         steps.append(step)
@@ -264,6 +268,16 @@ def trial_records(records: Sequence[dict], trial: int) -> list[dict]:
     return [r for r in records if r.get("trial") == trial]
 
 
+def records_by_trial(records: Sequence[dict]) -> dict[int, list[dict]]:
+    """Every trial's records, in one pass over the log."""
+    out: dict[int, list[dict]] = {}
+    for record in records:
+        trial = record.get("trial")
+        if trial is not None:
+            out.setdefault(trial, []).append(record)
+    return out
+
+
 def trial_metrics(records: Sequence[dict], min_step_mm: float = TRAVEL_DEADBAND_MM) -> list[TrialMetrics]:
     """M, T and success of every trial in a log, computed from its records alone.
 
@@ -274,9 +288,10 @@ def trial_metrics(records: Sequence[dict], min_step_mm: float = TRAVEL_DEADBAND_
     header = next((r for r in records if r.get("type") == "header"), {})
     clock = "wall_s" if header.get("timebase") == "wall" else "t"
     starts = [r for r in records if r.get("type") == "trial_start"]
+    by_trial = records_by_trial(records)
     for start in starts:
         index = start["trial"]
-        rows = trial_records(records, index)
+        rows = by_trial.get(index, [])
         ticks = [r for r in rows if r.get("type") == "tick"]
         end = next((r for r in rows if r.get("type") == "trial_end"), None)
         success = bool(end and end.get("success"))

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from teleop.session_log import TRAVEL_DEADBAND_MM, controller_steps_mm, trial_records
+from teleop.session_log import TRAVEL_DEADBAND_MM, controller_steps_mm, records_by_trial, trial_records
 from teleop.study.protocol import LegResult, ProcedureMetrics, procedure_metrics
 
 PHASES = ("auto", "to grasp", "grasp", "carry", "place")
@@ -91,9 +91,11 @@ def _closing_start(jaw: np.ndarray, end: int) -> int:
     return end if i == held else i
 
 
-def trial_phases(records: Sequence[dict], trial: int, min_step_mm: float = TRAVEL_DEADBAND_MM) -> PhaseSplit:
-    """M and T of one trial of a session log, per phase (`PHASES`)."""
-    rows = trial_records(records, trial)
+def trial_phases(
+    records: Sequence[dict], trial: int, min_step_mm: float = TRAVEL_DEADBAND_MM, rows: Sequence[dict] | None = None
+) -> PhaseSplit:
+    """M and T of one trial of a session log, per phase (`PHASES`); `rows`: its records, if already picked."""
+    rows = trial_records(records, trial) if rows is None else rows
     start = next(r for r in rows if r.get("type") == "trial_start")
     ticks = [r for r in rows if r.get("type") == "tick"]
     end = next((r for r in rows if r.get("type") == "trial_end"), None)
@@ -115,7 +117,8 @@ def trial_phases(records: Sequence[dict], trial: int, min_step_mm: float = TRAVE
 def procedure_phases(records: Sequence[dict], legs: Sequence[LegResult]) -> list[tuple[ProcedureMetrics, PhaseSplit]]:
     """Per procedure of a session log (`legs`: its legs, `report.legs_from_log`): its metrics and
     the phases summed over its legs."""
-    splits = {leg.trial: trial_phases(records, leg.trial) for leg in legs}
+    by_trial = records_by_trial(records)
+    splits = {leg.trial: trial_phases(records, leg.trial, rows=by_trial.get(leg.trial, [])) for leg in legs}
     out = []
     for metrics in procedure_metrics(legs):
         trials = [leg.trial for leg in legs if leg.leg.procedure == metrics.procedure]

@@ -25,9 +25,9 @@ import numpy as np
 from teleop import mapping as mapping_lib
 from teleop.config import MappingConfig
 from teleop.session_log import read_log, trial_metrics
-from teleop.study.phases import PHASES, procedure_phases
+from teleop.study.phases import PHASES, PhaseSplit, procedure_phases
 from teleop.study.protocol import Leg, LegResult, ProcedureMetrics, procedure_metrics, protocol_legs
-from teleop.study.resets import DEFAULT_RESET_MODEL, ResetModel, reset_moves
+from teleop.study.resets import reset_moves
 from teleop.study.results import PAPER_TABLE1, SessionRecord, Study, load_study
 
 _TITLES = {"manual": "Manual", "semi": "Semi-autonomous", "semi-feedback": "Semi-auto. + feedback"}
@@ -70,7 +70,43 @@ def legs_from_log(records: Sequence[dict]) -> list[LegResult]:
 
 def procedures_from_log(path: str | pathlib.Path) -> list[ProcedureMetrics]:
     """Per-procedure M and T of a session log."""
-    return procedure_metrics(legs_from_log(read_log(path)))
+    return list(analyse(path).procedures)
+
+
+@dataclasses.dataclass(frozen=True)
+class SessionAnalysis:
+    """What the report takes from one session log (`analyse`), so that each log is read once."""
+
+    legs: tuple[LegResult, ...]
+    procedures: tuple[ProcedureMetrics, ...]
+    phases: tuple[tuple[ProcedureMetrics, PhaseSplit], ...]
+    """Per procedure: its metrics and its M and T by phase."""
+    resets: dict[int, tuple[float, float]]
+    """Per trial: (controller mm, s) of the reset before it, made as a move (`teleop.study.resets`)."""
+    correspondence: Correspondence
+    """Fig. 2(b)'s data over all the session's MANUAL ticks."""
+
+
+_ANALYSES: dict[tuple[str, int, int], SessionAnalysis] = {}
+
+
+def analyse(log_path: str | pathlib.Path) -> SessionAnalysis:
+    """A session log's legs, procedures, phases, resets and correspondence (kept while the file is unchanged)."""
+    path = pathlib.Path(log_path)
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if key not in _ANALYSES:
+        records = read_log(path)
+        legs = legs_from_log(records)
+        mapping = mapping_from_log(records)
+        _ANALYSES[key] = SessionAnalysis(
+            legs=tuple(legs),
+            procedures=tuple(procedure_metrics(legs)),
+            phases=tuple(procedure_phases(records, legs)),
+            resets=reset_moves(records, mapping.scale, mapping.max_speed_mm_s),
+            correspondence=correspondence(records),
+        )
+    return _ANALYSES[key]
 
 
 # ---------------------------------------------------------------------------------------
@@ -260,18 +296,16 @@ def format_table1(table: Table1, study_path: str | pathlib.Path = "") -> str:
 # ---------------------------------------------------------------------------------------
 # Table 1 with the resets as moves
 # ---------------------------------------------------------------------------------------
-def resets_table(study: Study, model: ResetModel = DEFAULT_RESET_MODEL) -> dict[str, dict[str, float]]:
+def resets_table(study: Study) -> dict[str, dict[str, float]]:
     """Per condition: Table 1's means of M and T with each reset between legs made as a move
     (`teleop.study.resets`), and the resets' own share."""
     per_participant: dict[tuple[str, str], list[tuple[float, float | None, float, float]]] = {}
     for session in study.sessions:
         if not session.log_path.is_file():
             continue
-        records = read_log(session.log_path)
-        mapping = mapping_from_log(records)
-        moves = reset_moves(records, mapping.scale, mapping.max_speed_mm_s, model)
-        legs = legs_from_log(records)
-        for procedure in procedure_metrics(legs):
+        analysis = analyse(session.log_path)
+        moves, legs = analysis.resets, analysis.legs
+        for procedure in analysis.procedures:
             trials = [leg.trial for leg in legs if leg.leg.procedure == procedure.procedure]
             m = sum(moves.get(t, (0.0, 0.0))[0] for t in trials)
             t = sum(moves.get(t, (0.0, 0.0))[1] for t in trials)
@@ -338,8 +372,7 @@ def phase_table(study: Study) -> PhaseTable:
             procedures = []
             for session in study.of(condition):
                 if session.participant == participant and session.log_path.is_file():
-                    records = read_log(session.log_path)
-                    procedures += procedure_phases(records, legs_from_log(records))
+                    procedures += analyse(session.log_path).phases
             if not procedures:
                 continue
             done = [split for metrics, split in procedures if metrics.success]
@@ -438,6 +471,7 @@ def correspondence(records: Sequence[dict], trial: int | None = None) -> Corresp
     `tool0 + scale R (p - p0)` (R: controller to world). The same anchors are rebuilt here.
     """
     mapping = mapping_from_log(records)
+    frame = mapping_lib.quat_to_mat(mapping.controller_to_world_wxyz)  # what controller_in_world applies
     ts, mapped, gripper, command = [], [], [], []
     segments = 0
     previous_tool = None
@@ -457,7 +491,7 @@ def correspondence(records: Sequence[dict], trial: int | None = None) -> Corresp
         controller = record.get("controller") or {}
         position = controller.get("position_mm")
         if record["mode"] == "MANUAL" and position is not None:
-            hand, _ = mapping_lib.controller_in_world(mapping, position, None)
+            hand = frame @ np.asarray(position, float)
             if previous_mode != "MANUAL" or anchor is None:
                 tool0 = previous_tool if previous_tool is not None else np.asarray(record["tool"]["position_mm"])
                 anchor = (hand, tool0)
@@ -486,7 +520,7 @@ def study_correspondence(study: Study, condition: str | None = None) -> dict:
     for session in study.sessions:
         if (condition is not None and session.condition != condition) or not session.log_path.is_file():
             continue
-        c = correspondence(read_log(session.log_path))
+        c = analyse(session.log_path).correspondence
         if len(c.t_s) == 0:
             continue
         per_session.append(c.rmse_mm)
