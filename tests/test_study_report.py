@@ -226,6 +226,10 @@ def test_no_overwrite(tmp_path):
             ["sweep", "--sweep-dir", "{tmp}/w", "--factor", "region_a_dx_mm", "--values", "0,10"],
             "region_a_dx_mm: 10 moves region A",
         ),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--set", "identify_base_s"], "expected NAME=NUMBER"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--set", "tremor=1"], "--set tremor: not a factor"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--factor", "scale", "--set", "scale=1"], "--set scale: it is also swept"),
+        (["sweep", "--sweep-dir", "{tmp}/w", "--factor", "scale", "--set", "probe_mm=3"], "probe_mm: must exceed"),
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(argv, message, tmp_path, capsys):

@@ -260,3 +260,29 @@ def test_worker_processes_give_the_same_study(study, policy, policy_path, tmp_pa
         twin = root / folder.parent.name / folder.name
         summary = json.loads((folder / "results.json").read_text())["summary"]
         assert summary == json.loads((twin / "results.json").read_text())["summary"]
+
+
+def test_held_and_swept_factors_become_the_runs_settings(policy):
+    overrides = sweep_lib.run_overrides(
+        {"identify_base_s": 0.0, "scale": 1.0, "position_noise_mm": 1.0, "auto_pace": 2.0}, policy.env_config
+    )
+    assert overrides["params"] == {"identify_base_s": 0.0}
+    assert overrides["apparatus"].position_noise_mm == 1.0 and overrides["apparatus"].latency_s == 0.035
+    assert overrides["session"]["mapping"].scale == 1.0
+    assert overrides["session"]["autonomy"].auto_speed_mm_s == 100.0
+    assert overrides["session"]["autonomy"].auto_angular_speed_deg_s == 240.0
+
+
+def test_the_manual_condition_keeps_its_own_autonomy(policy, autopilot, tmp_path):
+    from teleop.config import AutonomyConfig
+    from teleop.study import results as results_lib
+    from teleop.study.runner import simulate_participant
+
+    root = results_lib.open_study(tmp_path / "s", simulated=True)
+    fast = AutonomyConfig(auto_speed_mm_s=100.0)
+    (folder,) = simulate_participant(
+        root, "sim01", 0, ("manual",), policy, autopilot, repeats=1, seed=2, time_limit_s=40.0,
+        session={"autonomy": fast}, progress=None,
+    )  # fmt: skip
+    header = read_log(folder / "session.jsonl")[0]
+    assert header["config"]["autonomy"]["start_mode"] == "manual" and not header["config"]["autonomy"]["allow_auto"]

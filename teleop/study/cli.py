@@ -7,7 +7,7 @@
     mjx-peg study simulate --participants N --study-dir DIR [--repeats 9]
         [--feedback on|off|both] [--apparatus tracked|ideal] [--workers N]
     mjx-peg study sweep --sweep-dir DIR [--factor NAME ...] [--values 0,1,2]
-        [--participants 2] [--repeats 2]
+        [--set NAME=VALUE ...] [--participants 2] [--repeats 2]
     mjx-peg study report STUDY_DIR|SWEEP_DIR [--plot fig.png] [--json out.json]
 
 `run` guides one participant through the protocol (1 to 2, reset to region A,
@@ -16,8 +16,8 @@ instruction is printed and shown in the window, each leg starts when the
 participant presses Enter, and the summary stays on screen until the window is
 closed. `simulate` runs simulated participants (`teleop.study.operator_model`)
 headless, their hands seen through a model of the tracking apparatus; `sweep`
-runs them once per value of an assumed operator parameter, a scene factor or an
-apparatus parameter (`teleop.study.sweep`); `report` prints Table 1, its M and
+runs them once per value of an assumed operator parameter, a scene, runtime or
+apparatus factor (`teleop.study.sweep`); `report` prints Table 1, its M and
 T by phase and with the resets as moves, and saves Fig. 2(b); for a sweep, its
 tables and break-evens, and its plot.
 Results go to STUDY_DIR/participant_ID/CONDITION/ and nothing is overwritten.
@@ -371,7 +371,7 @@ def simulate_main(argv: list[str]) -> int:
 # ---------------------------------------------------------------------------------------
 # study sweep
 # ---------------------------------------------------------------------------------------
-FACTOR_GROUPS = ("all", "assumed", "scene", "apparatus")
+FACTOR_GROUPS = ("all", "assumed", "scene", "apparatus", "runtime")
 
 
 def _sweep_parser() -> argparse.ArgumentParser:
@@ -390,6 +390,13 @@ def _sweep_parser() -> argparse.ArgumentParser:
         help=f"what to sweep (repeatable): {', '.join(FACTOR_GROUPS + tuple(FACTORS))} (default: all)",
     )
     parser.add_argument("--values", help="with one --factor: its values, comma-separated (default: its range)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="hold a factor at another value in every run (repeatable), e.g. --set identify_base_s=0",
+    )
     parser.add_argument("--participants", type=int, default=2, help="simulated participants per value")
     parser.add_argument("--repeats", type=int, default=2, help="procedures per participant and value")
     parser.add_argument("--checkpoint", help="policy folder or run folder (default: checkpoints/ddqn-gpu)")
@@ -406,10 +413,11 @@ def _sweep_factors(names: list[str] | None, values: str | None):
 
     names = names or ["all"]
     groups = {
-        "all": sweep_lib.ASSUMED + sweep_lib.SCENE + sweep_lib.APPARATUS,
+        "all": sweep_lib.ASSUMED + sweep_lib.SCENE + sweep_lib.APPARATUS + sweep_lib.RUNTIME,
         "assumed": sweep_lib.ASSUMED,
         "scene": sweep_lib.SCENE,
         "apparatus": sweep_lib.APPARATUS,
+        "runtime": sweep_lib.RUNTIME,
     }
     factors = []
     for name in names:
@@ -433,6 +441,15 @@ def sweep_main(argv: list[str]) -> int:
     from teleop.study.protocol import protocol_legs
 
     factors = _sweep_factors(args.factor, args.values)
+    held = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        try:
+            held[name.strip()] = float(value)
+        except ValueError:
+            raise _usage_error(f"--set {item!r}: expected NAME=NUMBER") from None
+        if name.strip() not in sweep_lib.FACTORS:
+            raise _usage_error(f"--set {name.strip()}: not a factor; choose one of {', '.join(sweep_lib.FACTORS)}")
     if args.participants < 1:
         raise _usage_error(f"--participants: must be at least 1, got {args.participants}")
     protocol_legs(args.repeats)
@@ -450,6 +467,13 @@ def sweep_main(argv: list[str]) -> int:
                 sweep_lib.check_factor_value(factor, value, policy.env_config)
     except ValueError as error:
         raise _usage_error(f"--values: {error}") from None
+    for name, value in held.items():
+        if any(f.name == name for f in factors):
+            raise _usage_error(f"--set {name}: it is also swept")
+        try:
+            sweep_lib.check_factor_value(sweep_lib.FACTORS[name], value, policy.env_config)
+        except ValueError as error:
+            raise _usage_error(f"--set: {error}") from None
     sweep_lib.run_sweep(
         root,
         policy,
@@ -460,6 +484,7 @@ def sweep_main(argv: list[str]) -> int:
         time_limit_s=args.time_limit,
         policy_path=path,
         workers=args.workers,
+        held=held,
     )
     print()
     print(_sweep_report(root, None if args.no_plot else (args.plot or root / "sweep.png"))[0])

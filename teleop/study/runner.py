@@ -313,7 +313,8 @@ def simulate_participant(
     Args:
         params: operator-model parameters set instead of drawn (`ParticipantParams` fields);
             every other parameter is drawn as in `simulate_study`, from the same stream.
-        session: `SessionConfig` fields set for every condition (mapping, tool_region_mm).
+        session: `SessionConfig` fields set for every condition (mapping, tool_region_mm), but
+            `autonomy`, which only the semi-autonomous conditions take.
         apparatus: the hand is reported through this depth camera and IMU model
             (`teleop.study.apparatus`); None: the true hand is the controller's signal.
         The rest: as `simulate_study`.
@@ -326,7 +327,8 @@ def simulate_participant(
         start = time.perf_counter()
         clock = SimulatedClock()
         mode = "manual" if condition == "manual" else "semi"
-        config = session_config(mode, session_seed, policy.env_config, **(session or {}))
+        overrides = {k: v for k, v in (session or {}).items() if not (mode == "manual" and k == "autonomy")}
+        config = session_config(mode, session_seed, policy.env_config, **overrides)
         hand = SimulatedParticipant(
             _geometry(policy.env_config),
             participant_params,

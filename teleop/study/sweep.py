@@ -10,6 +10,8 @@ all of them), the same trial starts, the same policy. Two kinds of factor:
   time (values chosen inside the sources' ranges, or assumed) change both, run per value.
 - **the scene's scale** (`SCENE`): the motion scaling (tool mm per controller mm) and where
   region A lies (moved along x, towards the board); both conditions are run for each value.
+- **the runtime** (`RUNTIME`): the pace of the policy's approach, which changes only the
+  semi-autonomous condition;
 - **the apparatus** (`APPARATUS`): the depth camera's noise and latency
   (`teleop.study.apparatus`); both conditions, with Fig. 2(b)'s RMSE and the tracking error.
 
@@ -33,9 +35,9 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from mjx_peg.dimensions import scene_dimensions
-from teleop.config import MappingConfig
+from teleop.config import AutonomyConfig, MappingConfig
 from teleop.study import results as results_lib
-from teleop.study.apparatus import DEFAULT_APPARATUS, ApparatusConfig
+from teleop.study.apparatus import DEFAULT_APPARATUS
 from teleop.study.operator_model import ParticipantParams
 from teleop.study.protocol import protocol_legs
 from teleop.study.report import load_study, participant_rows, reduction_pct, study_correspondence, tracking_errors
@@ -55,7 +57,8 @@ class Factor:
     values: tuple[float, ...]
     unit: str
     kind: str
-    """"participant" (an operator-model parameter), "apparatus" (`teleop.study.apparatus`) or "scene"."""
+    """"participant" (an operator-model parameter), "apparatus" (`teleop.study.apparatus`), "scene"
+    (the geometry and the mapping) or "runtime" (how the semi-autonomous runtime behaves)."""
     condition: str
     """The condition set against manual: "semi", or "semi-feedback" for the feedback's effect."""
     what: str
@@ -65,7 +68,7 @@ class Factor:
     @property
     def shared_manual(self) -> bool:
         """The manual condition does not depend on this factor: it is run once and shared."""
-        return self.kind == "participant" and not self.manual_too
+        return self.kind == "runtime" or (self.kind == "participant" and not self.manual_too)
 
     @property
     def default(self) -> float:
@@ -74,7 +77,7 @@ class Factor:
             return float(getattr(ParticipantParams(), self.name))
         if self.kind == "apparatus":
             return float(getattr(DEFAULT_APPARATUS, self.name))
-        return {"scale": MappingConfig().scale, "region_a_dx_mm": 0.0}[self.name]
+        return {"scale": MappingConfig().scale, "region_a_dx_mm": 0.0, "auto_pace": 1.0}[self.name]
 
 
 ASSUMED: tuple[Factor, ...] = (
@@ -134,7 +137,13 @@ APPARATUS: tuple[Factor, ...] = (
         "0.1 s staleness limit holds the instrument",
     ),
 )  # fmt: skip
-FACTORS: dict[str, Factor] = {f.name: f for f in ASSUMED + SCENE + APPARATUS}
+RUNTIME: tuple[Factor, ...] = (
+    Factor(
+        "auto_pace", (0.5, 1.0, 2.0, 3.0), "", "runtime", "semi",
+        "AUTO's pace as a multiple of the runtime's 50 mm/s and 120 deg/s (3: the mapping's speed limits)",
+    ),
+)  # fmt: skip
+FACTORS: dict[str, Factor] = {f.name: f for f in ASSUMED + SCENE + APPARATUS + RUNTIME}
 
 
 def value_label(value: float) -> str:
@@ -143,18 +152,43 @@ def value_label(value: float) -> str:
 
 
 def session_overrides(factor: Factor, value: float, env_config) -> dict:
-    """The `SessionConfig` fields a scene factor sets (none for a participant factor)."""
+    """The `SessionConfig` fields a scene or runtime factor sets (none for the others)."""
     if factor.name == "scale":
         return {"mapping": MappingConfig(scale=float(value))}
     if factor.name == "region_a_dx_mm":
         x0, y0, x1, y1 = scene_dimensions(env_config.layout).layout.region_a
         return {"tool_region_mm": (x0 + value, y0, x1 + value, y1)}
+    if factor.name == "auto_pace":
+        default = AutonomyConfig()
+        return {
+            "autonomy": dataclasses.replace(
+                default,
+                auto_speed_mm_s=default.auto_speed_mm_s * value,
+                auto_angular_speed_deg_s=default.auto_angular_speed_deg_s * value,
+            )
+        }
     return {}
 
 
-def apparatus(factor: Factor, value: float) -> ApparatusConfig:
-    """The default apparatus with an apparatus factor set to `value`."""
-    return dataclasses.replace(DEFAULT_APPARATUS, **{factor.name: float(value)})
+def run_overrides(settings: dict[str, float], env_config) -> dict:
+    """`simulate_participant`'s keyword arguments that set factors to values (held or swept)."""
+    params, apparatus_fields, session = {}, {}, {}
+    for name, value in settings.items():
+        factor = FACTORS[name]
+        if factor.kind == "participant":
+            params[name] = value
+        elif factor.kind == "apparatus":
+            apparatus_fields[name] = float(value)
+        else:
+            session.update(session_overrides(factor, value, env_config))
+    out: dict = {}
+    if params:
+        out["params"] = params
+    if apparatus_fields:
+        out["apparatus"] = dataclasses.replace(DEFAULT_APPARATUS, **apparatus_fields)
+    if session:
+        out["session"] = session
+    return out
 
 
 def parse_values(text: str) -> tuple[float, ...]:
@@ -174,7 +208,7 @@ def check_factor_value(factor: Factor, value: float, env_config) -> None:
         ParticipantParams(**{factor.name: value})
         return
     if factor.kind == "apparatus":
-        apparatus(factor, value)
+        dataclasses.replace(DEFAULT_APPARATUS, **{factor.name: float(value)})
         return
     from teleop.config import SessionConfig
 
@@ -205,12 +239,14 @@ def run_sweep(
     policy_path: str | pathlib.Path | None = None,
     autopilot=None,
     workers: int = 1,
+    held: dict[str, float] | None = None,
     progress: Callable[[str], None] | None = print,
 ) -> pathlib.Path:
     """Runs the sweep into a new folder; returns the path of its sweep.json.
 
-    `workers` processes share the simulated sessions (`runner.run_jobs`); the results do not
-    depend on how many.
+    `held`: factors set to other values than their defaults in every run (for example the
+    identification at 0 while AUTO's pace is swept). `workers` processes share the simulated
+    sessions (`runner.run_jobs`); the results do not depend on how many.
 
     Raises:
         ValueError: `sweep_dir` exists and is not empty, or a value cannot be run (nothing is
@@ -224,24 +260,26 @@ def run_sweep(
     protocol_legs(repeats)
     if not factors:
         raise ValueError("--factor: name at least one factor")
+    held = dict(held or {})
+    for name, value in held.items():
+        if name not in FACTORS:
+            raise ValueError(f"--set {name}: not a factor; choose one of {', '.join(FACTORS)}")
+        if any(f.name == name for f in factors):
+            raise ValueError(f"--set {name}: it is also swept")
+        check_factor_value(FACTORS[name], value, policy.env_config)
     for factor in factors:
         for value in factor.values:
             check_factor_value(factor, value, policy.env_config)
     root.mkdir(parents=True, exist_ok=True)
+    env = policy.env_config
     options = dict(repeats=repeats, seed=seed, time_limit_s=time_limit_s)
     groups: list[tuple[str, pathlib.Path, tuple[str, ...], dict]] = []
     if any(f.shared_manual for f in factors):
-        groups.append(("the shared manual condition", root / "manual", ("manual",), {}))
+        groups.append(("the shared manual condition", root / "manual", ("manual",), run_overrides(held, env)))
     for factor in factors:
         for value in factor.values:
-            if factor.kind == "participant":
-                conditions = (factor.condition,) if factor.shared_manual else ("manual", factor.condition)
-                overrides = {"params": {factor.name: value}}
-            elif factor.kind == "apparatus":
-                conditions, overrides = ("manual", factor.condition), {"apparatus": apparatus(factor, value)}
-            else:
-                conditions = ("manual", factor.condition)
-                overrides = {"session": session_overrides(factor, value, policy.env_config)}
+            conditions = (factor.condition,) if factor.shared_manual else ("manual", factor.condition)
+            overrides = run_overrides({**held, factor.name: value}, env)
             folder = root / factor.name / value_label(value)
             groups.append((f"{factor.name} = {value:g}", folder, conditions, overrides))
     jobs, remaining = [], {}
@@ -266,6 +304,7 @@ def run_sweep(
         "seed": seed,
         "policy": None if policy_path is None else str(policy_path),
         "factors": [dataclasses.asdict(f) for f in factors],
+        "held": held,
         "workers": workers,
     }
     spec["wall_s"] = round(time.perf_counter() - start, 1)
@@ -395,6 +434,9 @@ def format_sweep(spec: dict, results: Sequence[FactorResult]) -> str:
         f"paper's: M {PAPER_REDUCTION_PCT['M']} %, T {PAPER_REDUCTION_PCT['T']} %)",
         WIDTH,
     )
+    if spec.get("held"):
+        held = ", ".join(f"{name} = {value:g}" for name, value in spec["held"].items())
+        lines += textwrap.wrap(f"held in every run, instead of the defaults: {held}", WIDTH)
     for r in results:
         f = r.factor
         unit = f" ({f.unit})" if f.unit else ""
