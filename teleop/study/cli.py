@@ -4,7 +4,7 @@
         [--device handheld|webcam|keyboard|scripted|simulated]
         [--feedback on|off] [--study-dir DIR] [--repeats 9] [--checkpoint PATH]
         [--headless] [--record out.mp4] ...
-    mjx-peg study simulate --participants N --study-dir DIR [--repeats 9]
+    mjx-peg study simulate --study-dir DIR [--participants 8] [--repeats 9]
         [--feedback on|off|both] [--apparatus tracked|ideal] [--workers N]
     mjx-peg study sweep --sweep-dir DIR [--factor NAME ...] [--values 0,1,2]
         [--set NAME=VALUE ...] [--participants 2] [--repeats 2]
@@ -313,7 +313,7 @@ def add_workers_argument(parser: argparse.ArgumentParser) -> None:
 
 def _simulate_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="mjx-peg study simulate", description="Simulated participants, headless, on CPU.")
-    parser.add_argument("--participants", type=int, required=True, help="how many simulated participants")
+    parser.add_argument("--participants", type=int, default=8, help="how many simulated participants (default: 8)")
     parser.add_argument("--study-dir", type=pathlib.Path, required=True, help="the (simulated) study folder")
     parser.add_argument("--repeats", type=int, default=9, help="times the procedure is repeated (the paper: 9)")
     parser.add_argument("--feedback", choices=("on", "off", "both"), default="both", help="semi with/without feedback")
