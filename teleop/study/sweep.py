@@ -290,6 +290,12 @@ def run_sweep(
             remaining[study] = remaining.get(study, 0) + 1
     labels = {folder: label for label, folder, _, _ in groups}
     start = time.perf_counter()
+    if progress is not None:
+        values = sum(len(f.values) for f in factors)
+        progress(
+            f"SIMULATED sweep into {root}: {values} values of {len(factors)} factors, {participants} participants "
+            f"x {repeats} procedures each, {min(workers, len(jobs))} workers"
+        )
 
     def done(job: ParticipantJob) -> None:
         remaining[job.study_dir] -= 1
