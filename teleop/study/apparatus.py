@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from mjx_peg.config import check_field_types
 from teleop.devices.base import ControllerSample, Device
 from teleop.devices.handheld import POSITION_FILTER
 from teleop.devices.imu import OrientationEstimator, RawImuRecord
@@ -65,10 +66,10 @@ class ApparatusConfig:
     """Accelerometer white noise, SD per axis and sample."""
 
     def __post_init__(self):
+        check_field_types(self)  # finite numbers
         for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{field.name}: must be a finite non-negative number, got {value!r}")
+            if getattr(self, field.name) < 0:
+                raise ValueError(f"{field.name}: must be non-negative, got {getattr(self, field.name)}")
         for name in ("camera_hz", "imu_hz"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: must be positive")
