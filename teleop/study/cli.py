@@ -448,8 +448,7 @@ def sweep_main(argv: list[str]) -> int:
             held[name.strip()] = float(value)
         except ValueError:
             raise _usage_error(f"--set {item!r}: expected NAME=NUMBER") from None
-        if name.strip() not in sweep_lib.FACTORS:
-            raise _usage_error(f"--set {name.strip()}: not a factor; choose one of {', '.join(sweep_lib.FACTORS)}")
+
     if args.participants < 1:
         raise _usage_error(f"--participants: must be at least 1, got {args.participants}")
     protocol_legs(args.repeats)
@@ -467,13 +466,6 @@ def sweep_main(argv: list[str]) -> int:
                 sweep_lib.check_factor_value(factor, value, policy.env_config)
     except ValueError as error:
         raise _usage_error(f"--values: {error}") from None
-    for name, value in held.items():
-        if any(f.name == name for f in factors):
-            raise _usage_error(f"--set {name}: it is also swept")
-        try:
-            sweep_lib.check_factor_value(sweep_lib.FACTORS[name], value, policy.env_config)
-        except ValueError as error:
-            raise _usage_error(f"--set: {error}") from None
     sweep_lib.run_sweep(
         root,
         policy,

@@ -41,6 +41,7 @@ from teleop.study.apparatus import DEFAULT_APPARATUS
 from teleop.study.operator_model import ParticipantParams
 from teleop.study.protocol import protocol_legs
 from teleop.study.report import load_study, participant_rows, reduction_pct, study_correspondence, tracking_errors
+from teleop.study.results import Study
 from teleop.study.runner import ParticipantJob, run_jobs
 
 WIDTH = 80
@@ -377,19 +378,18 @@ def crossings(values: Sequence[float], levels: Sequence[float], at: float = 0.0)
     return out
 
 
-def _means(folder: pathlib.Path, condition: str) -> tuple[float, float, str]:
+def _means(study: Study, condition: str) -> tuple[float, float, str]:
     """(M mean, T mean over participants, "complete/procedures") of one condition in a study folder."""
-    rows = [r for r in participant_rows(load_study(folder)) if r.condition == condition]
+    rows = [r for r in participant_rows(study) if r.condition == condition]
     if not rows:
-        raise ValueError(f"sweep {folder}: no finished {condition} sessions")
+        raise ValueError(f"sweep {study.path}: no finished {condition} sessions")
     t = [r.T_s for r in rows if math.isfinite(r.T_s)]
     complete = f"{sum(r.complete for r in rows)}/{sum(r.procedures for r in rows)}"
     return float(np.mean([r.M_mm for r in rows])), float(np.mean(t)) if t else math.nan, complete
 
 
-def _rmse(folder: pathlib.Path, condition: str) -> tuple[float, float]:
+def _rmse(study: Study, condition: str) -> tuple[float, float]:
     """(Fig. 2(b)'s pooled RMSE, the mean tracking RMSE of the apparatus) of one condition (mm)."""
-    study = load_study(folder)
     return study_correspondence(study, condition)["rmse_mm"], tracking_errors(study).get(condition, math.nan)
 
 
@@ -405,14 +405,14 @@ def read_sweep(sweep_dir: str | pathlib.Path) -> tuple[dict, list[FactorResult]]
     except (json.JSONDecodeError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: malformed ({error})") from None
     results = []
+    shared = _means(load_study(root / "manual"), "manual") if any(f.shared_manual for f in factors) else None
     for factor in factors:
-        shared = _means(root / "manual", "manual") if factor.shared_manual else None
         cells, rmse = [], []
         for value in factor.values:
-            folder = root / factor.name / value_label(value)
-            manual = shared if shared is not None else _means(folder, "manual")
-            cells.append((manual, _means(folder, factor.condition)))
-            rmse.append(_rmse(folder, factor.condition))
+            study = load_study(root / factor.name / value_label(value))
+            manual = shared if factor.shared_manual else _means(study, "manual")
+            cells.append((manual, _means(study, factor.condition)))
+            rmse.append(_rmse(study, factor.condition))
         results.append(
             FactorResult(
                 factor,
