@@ -34,7 +34,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_peg.cli import ArgumentParser, UsageError
+from mjx_peg.usage import ArgumentParser, UsageError
 from mjx_peg.config import INSTRUMENTS, EnvConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import geom_poses
@@ -216,7 +216,7 @@ def compile_env_step(
     actions = [actions[k] for k in range(steps)]
     donate = () if jax.default_backend() == "cpu" else (0,)  # CPU ignores donation, with a warning
     start = time.perf_counter()
-    step = jax.jit(jax.vmap(env._step), donate_argnums=donate).lower(states, actions[0]).compile()
+    step = jax.jit(jax.vmap(env.step), donate_argnums=donate).lower(states, actions[0]).compile()
     compile_s = time.perf_counter() - start
     states = jax.block_until_ready(step(states, actions[0]))
     return _Run(step, states, actions, compile_s)
@@ -458,7 +458,10 @@ benchmarks:
 
 
 def main(argv: list[str]) -> int:
-    """`mjx-peg bench BENCHMARK ...`: dispatches to a benchmark."""
+    """benchmarks: `bench env|train|memory|gym|learner`
+
+    `mjx-peg bench BENCHMARK ...`: dispatches to a benchmark.
+    """
     if not argv:
         raise UsageError(_USAGE)
     if argv[0] in ("-h", "--help"):

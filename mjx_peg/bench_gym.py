@@ -231,7 +231,7 @@ def mjx_env_only_rate(env_config: EnvConfig, num_envs: int = 16, steps: int = 16
     def run(states, key):
         def body(states, k):
             actions = jax.random.randint(k, (num_envs,), 0, env.num_actions)
-            return jax.vmap(env._step)(states, actions), None
+            return jax.vmap(env.step)(states, actions), None
 
         return jax.lax.scan(body, states, jax.random.split(key, steps))[0]
 
@@ -474,7 +474,7 @@ def format_report(report: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """`python3 -m mjx_peg.bench_gym [ARGS]` (see `--help`)."""
-    from mjx_peg.cli import parse_dataclass_args
+    from mjx_peg.usage import parse_dataclass_args
 
     args = parse_dataclass_args(GymBenchArgs, sys.argv[1:] if argv is None else argv, prog="mjx-peg bench gym")
     if args is None:

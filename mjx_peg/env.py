@@ -80,8 +80,10 @@ def check_actions(action) -> None:
 class PegTransferEnv:
     """The paper's coarse-control MDP on MJX.
 
-    Under `jit` an out-of-range action index cannot raise; it is clipped into [0, 27).
-    The eager methods (`step`, `batch_step` called with concrete arrays) raise ValueError.
+    `reset(rng)` and `step(state, action)` are pure and jitted (one trace per env object),
+    so they compose with `vmap`, `scan` and an outer `jit`. An out-of-range action index
+    cannot raise in them; it is clipped into [0, 27). `checked_step` is the eager variant
+    that raises ValueError for bad indices first.
     """
 
     def __init__(self, config: EnvConfig = EnvConfig()):
@@ -158,8 +160,8 @@ class PegTransferEnv:
         # Tracing MJX takes seconds of Python. Jitted once per env object, one trace of a single
         # env's step and reset serves every program that vmaps them (the training epoch, the
         # evaluation, the benchmarks), whatever their batch sizes.
-        self._step = jax.jit(self._unbatched_step)
-        self._reset = jax.jit(self._unbatched_reset)
+        self._jitted_step = jax.jit(self._unbatched_step)
+        self._jitted_reset = jax.jit(self._unbatched_reset)
 
     def __copy__(self) -> PegTransferEnv:
         """A shallow copy whose jitted step and reset are its own: they see what the copy
@@ -285,8 +287,8 @@ class PegTransferEnv:
         return data, setpoint, position
 
     def reset(self, rng: jax.Array) -> State:
-        """Starts an episode: random target position and yaw, random tip in region A."""
-        return self._reset(rng)
+        """Starts an episode: random target position and yaw, random tip in region A (pure)."""
+        return self._jitted_reset(rng)
 
     def _unbatched_reset(self, rng: jax.Array) -> State:
         rng, start = jax.random.split(rng)
@@ -329,6 +331,10 @@ class PegTransferEnv:
         data, _ = jax.lax.scan(substep, data, None, length=self.config.substeps)
         return data, setpoint
 
+    def step(self, state: State, action) -> State:
+        """One action (an index into the action table); resets a finished episode instead (pure)."""
+        return self._jitted_step(state, action)
+
     def _unbatched_step(self, state: State, action) -> State:
         cfg = self.config
         stepped_data, stepped_setpoint = self._advance(state, action)
@@ -365,10 +371,10 @@ class PegTransferEnv:
             rng=jnp.where(reset, rng, state.rng),
         )
 
-    def step(self, state: State, action) -> State:
-        """One action (an index into the action table); resets a finished episode instead."""
+    def checked_step(self, state: State, action) -> State:
+        """`step` for concrete inputs: raises ValueError for indices outside [0, 27) first."""
         check_actions(action)
-        return self._step(state, jnp.asarray(action, jnp.int32))
+        return self.step(state, jnp.asarray(action, jnp.int32))
 
     # ----------------------------------------------------------------------------------
     # Batches
@@ -378,9 +384,13 @@ class PegTransferEnv:
         return jax.vmap(self.reset)(jax.random.split(rng, num_envs))
 
     def batch_step(self, states: State, actions) -> State:
-        """Steps a batch of environments with one action index each."""
+        """Steps a batch of environments with one action index each (pure, like `step`)."""
+        return jax.vmap(self.step)(states, actions)
+
+    def checked_batch_step(self, states: State, actions) -> State:
+        """`batch_step` for concrete inputs: raises ValueError for bad indices first."""
         check_actions(actions)
-        return jax.vmap(self._step)(states, jnp.asarray(actions, jnp.int32))
+        return self.batch_step(states, jnp.asarray(actions, jnp.int32))
 
 
 def _quat_x_axis(quat: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ import time
 import numpy as np
 
 from mjx_peg.bench import host_cpu
-from mjx_peg.cli import ArgumentParser
+from mjx_peg.usage import ArgumentParser
 
 
 def _fresh_policy(tmp: pathlib.Path):

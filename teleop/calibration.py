@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_peg.cli import ArgumentParser
+from mjx_peg.usage import ArgumentParser
 from teleop.devices.base import Device, DeviceError
 from teleop.filters import quat_from_matrix, quat_multiply
 

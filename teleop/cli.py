@@ -25,13 +25,13 @@ import sys
 import textwrap
 import time
 
-from mjx_peg.cli import ArgumentParser
+from mjx_peg.usage import ArgumentParser
 
 DEVICES = ("handheld", "webcam", "keyboard", "replay", "scripted")
 
 
 def _usage_error(message: str):
-    from mjx_peg.cli import UsageError
+    from mjx_peg.usage import UsageError
 
     return UsageError(message)
 
@@ -387,7 +387,10 @@ def summary_lines(results, mode: str) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    """`mjx-peg teleop ...`: dispatches to `bench`, `calibrate` or a session."""
+    """interactive semi-autonomous session (policy + handheld controller)
+
+    `mjx-peg teleop ...`: dispatches to `bench`, `calibrate` or a session.
+    """
     if argv and argv[0] == "bench":
         from teleop.bench import bench_main
 

@@ -23,7 +23,7 @@ def jit_reset(env):
 
 @pytest.fixture(scope="session")
 def jit_step(env):
-    return jax.jit(env._step)
+    return jax.jit(env.step)
 
 
 @pytest.fixture(scope="session")
@@ -40,7 +40,7 @@ def jit_batch_reset_step(env):
 
     def reset_then_step(key, actions):
         states = env.batch_reset(key, actions.shape[0])
-        return states, jax.vmap(env._step)(states, actions)
+        return states, jax.vmap(env.step)(states, actions)
 
     return jax.jit(reset_then_step)
 
@@ -53,7 +53,7 @@ def short_env():
 
 @pytest.fixture(scope="session")
 def short_jit_step(short_env):
-    return jax.jit(short_env._step)
+    return jax.jit(short_env.step)
 
 
 # ---------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from mjx_peg.cli import UsageError
+from mjx_peg.usage import UsageError
 from train.ablation import SUMMARY_FILE, Variant, format_table, main, parse_variant, summarize_run
 
 

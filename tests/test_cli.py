@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from mjx_peg.cli import SUBCOMMANDS, main
+from mjx_peg.cli import main, subcommands
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -45,7 +45,7 @@ def _run(argv: list[str], cwd: pathlib.Path = ROOT, timeout: float = 120) -> sub
 def test_the_top_level_help_names_every_subcommand_and_every_study_command():
     result = _run(["--help"])
     assert result.returncode == 0, result.stderr
-    for name in SUBCOMMANDS:
+    for name in subcommands():
         assert re.search(rf"^\s+{name}\s", result.stdout, re.M), name
     assert "study run" in result.stdout and "study simulate" in result.stdout and "study report" in result.stdout
 

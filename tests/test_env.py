@@ -262,8 +262,8 @@ def test_a_copy_steps_and_resets_with_its_own_render(env, start):
     # The benchmarks swap a copy's renderer; the copy's jitted step and reset must follow it.
     copy_ = copy.copy(env)
     copy_.render = lambda data: jnp.full((env.config.render.image_size,) * 2, 7, jnp.uint8)
-    assert copy_._step is not env._step and copy_._reset is not env._reset
-    stepped = jax.jit(copy_._step)(start, act(4))
+    assert copy_._jitted_step is not env._jitted_step and copy_._jitted_reset is not env._jitted_reset
+    stepped = jax.jit(copy_.step)(start, act(4))
     assert np.all(np.asarray(stepped.obs[..., -1]) == 7)
     np.testing.assert_array_equal(np.asarray(stepped.obs[..., :-1]), np.asarray(start.obs[..., 1:]))
     assert np.all(np.asarray(copy_.reset(jax.random.key(0)).obs) == 7)
@@ -316,15 +316,15 @@ def test_out_of_range_action_clipped_under_jit(jit_step, start):
 
 
 @pytest.mark.parametrize("action", [27, -1, 100, 1.0, 13.0, np.float32(2.0), np.array([3, 27])])
-def test_eager_step_rejects_bad_actions(env, start, action):
+def test_checked_step_rejects_bad_actions(env, start, action):
     with pytest.raises(ValueError, match=r"^action:"):
-        env.step(start, action)
+        env.checked_step(start, action)
 
 
 @pytest.mark.parametrize("actions", [[0, 99], [-1, 0], [0.0, 1.0], np.array([26, 27])])
-def test_eager_batch_step_rejects_bad_actions(env, start, actions):
+def test_checked_batch_step_rejects_bad_actions(env, start, actions):
     with pytest.raises(ValueError, match=r"^action:"):
-        env.batch_step(start, actions)
+        env.checked_batch_step(start, actions)
 
 
 # ----------------------------------------------------------------------------------------
@@ -502,7 +502,7 @@ def kinematic_env():
 
 
 def test_kinematic_instrument_reaches_its_setpoint_exactly(kinematic_env):
-    step = jax.jit(kinematic_env._step)
+    step = jax.jit(kinematic_env.step)
     state = jax.jit(kinematic_env.reset)(jax.random.key(3))
     for action in (0, 26, 14, 19):
         state = step(state, act(action))
@@ -516,7 +516,7 @@ def test_kinematic_instrument_reaches_its_setpoint_exactly(kinematic_env):
 def test_kinematic_instrument_follows_the_servo_episodes(env, jit_reset, jit_step, kinematic_env):
     """Random episodes on both models: d and the angle within the servo's lag, the same
     episode ends, nearly the same pixels (only the tool's outline moves by its lag)."""
-    kinematic_step = jax.jit(kinematic_env._step)
+    kinematic_step = jax.jit(kinematic_env.step)
     rng = np.random.default_rng(0)
     distance_gap, angle_gap, equal_pixels = 0.0, 0.0, []
     for seed in range(4):

@@ -25,7 +25,7 @@ import subprocess
 import sys
 import time
 
-from mjx_peg.cli import ArgumentParser, UsageError
+from mjx_peg.usage import ArgumentParser, UsageError
 
 TARGETS = (0.8, 0.9, 0.95)
 SUMMARY_FILE = "summary.json"

@@ -43,7 +43,7 @@ def env_only_rate(env, num_envs: int, steps: int = 20) -> float:
     def run(states, key):
         def body(states, k):
             actions = jax.random.randint(k, (num_envs,), 0, env.num_actions)
-            return jax.vmap(env._step)(states, actions), None
+            return jax.vmap(env.step)(states, actions), None
 
         states, _ = jax.lax.scan(body, states, jax.random.split(key, steps))
         return states
@@ -56,7 +56,7 @@ def env_only_rate(env, num_envs: int, steps: int = 20) -> float:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_peg.cli import UsageError, parse_dataclass_args
+    from mjx_peg.usage import UsageError, parse_dataclass_args
     from train.run import run_training
 
     command = parse_dataclass_args(TrainBenchCommand, argv, prog="mjx-peg bench train")

@@ -97,7 +97,7 @@ def time_learner(config: TrainConfig, repeats: int) -> dict:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_peg.cli import UsageError, parse_dataclass_args
+    from mjx_peg.usage import UsageError, parse_dataclass_args
 
     command = parse_dataclass_args(LearnerBenchCommand, argv, prog="mjx-peg bench learner")
     if command is None:

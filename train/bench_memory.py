@@ -89,7 +89,7 @@ def device_memory_bytes(memory_gb: float | None) -> tuple[int, str]:
 
 def _jit_env_step(env):
     """The batched env step as training runs it: jitted, its states donated."""
-    return jax.jit(lambda states, actions: jax.vmap(env._step)(states, actions), donate_argnums=0)
+    return jax.jit(lambda states, actions: jax.vmap(env.step)(states, actions), donate_argnums=0)
 
 
 def _env_step_program(env, num_envs: int):
@@ -243,7 +243,7 @@ def format_report(report: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_peg.cli import UsageError, parse_dataclass_args
+    from mjx_peg.usage import UsageError, parse_dataclass_args
 
     command = parse_dataclass_args(MemoryBenchCommand, argv, prog="mjx-peg bench memory")
     if command is None:

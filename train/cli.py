@@ -53,15 +53,18 @@ def _split_preset(argv: list[str]) -> tuple[str, list[str]]:
         rest.append(argv[i])
         i += 1
     if preset not in PRESETS:
-        from mjx_peg.cli import UsageError
+        from mjx_peg.usage import UsageError
 
         raise UsageError(f"--preset: unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     return preset, rest
 
 
 def train_main(argv: list[str]) -> int:
-    """`mjx-peg train [--preset cpu|gpu|tiny] [--run-dir DIR] [--resume] [--config.FIELD VALUE ...]`."""
-    from mjx_peg.cli import UsageError, parse_dataclass_args
+    """train a Double DQN policy on batched MJX envs
+
+    `mjx-peg train [--preset cpu|gpu|tiny] [--run-dir DIR] [--resume] [--config.FIELD VALUE ...]`.
+    """
+    from mjx_peg.usage import UsageError, parse_dataclass_args
     from train.run import TrainingError, run_training
     from train.run_dir import RunDirInUseError, new_run_dir
 
@@ -148,7 +151,7 @@ def _check_resume_config(config: TrainConfig, run_dir: str) -> None:
     import json
     import pathlib
 
-    from mjx_peg.cli import UsageError
+    from mjx_peg.usage import UsageError
     from train.checkpoint import CONFIG_FILE, config_to_dict
 
     path = pathlib.Path(run_dir) / CONFIG_FILE
@@ -168,8 +171,11 @@ def _check_resume_config(config: TrainConfig, run_dir: str) -> None:
 
 
 def eval_main(argv: list[str]) -> int:
-    """`mjx-peg eval CHECKPOINT [--episodes N] [--seed S]`: prints the evaluation table."""
-    from mjx_peg.cli import parse_dataclass_args
+    """evaluate a checkpoint's greedy policy
+
+    `mjx-peg eval CHECKPOINT [--episodes N] [--seed S]`: prints the evaluation table.
+    """
+    from mjx_peg.usage import parse_dataclass_args
     from train.checkpoint import load_policy, policy_folder
     from train.evaluate import evaluate_policy
     from train.logs import format_eval_table

@@ -98,7 +98,7 @@ def final_frames(policy: Policy, seed: int = 0, positions: tuple[int, ...] | Non
     frames = []
     for position in positions:
         env = evaluation_trainer(policy, start_positions=(position,)).env
-        step = jax.jit(lambda state, env=env: env._step(state, policy.act(state.obs[None])[0].astype(np.int32)))
+        step = jax.jit(lambda state, env=env: env.step(state, policy.act(state.obs[None])[0].astype(np.int32)))
         state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
         while not bool(state.done):
             state = step(state)

@@ -249,7 +249,7 @@ class Trainer:
         random_actions = jax.random.randint(k_random, (num_envs,), 0, self.env.num_actions)
         explore = jax.random.uniform(k_explore, (num_envs,)) < epsilon
         actions = jnp.where(explore, random_actions, jnp.argmax(q, axis=-1)).astype(jnp.int32)
-        next_state = jax.vmap(self.env._step)(state, actions)
+        next_state = jax.vmap(self.env.step)(state, actions)
         wall_switch = (next_state.grasp_side != state.grasp_side) & (
             next_state.distance_mm <= self.config.env.d_threshold_mm
         )
@@ -411,7 +411,7 @@ class Trainer:
             random_actions = jax.random.randint(k_random, (num_episodes,), 0, env.num_actions)
             explore = jax.random.uniform(k_explore, (num_episodes,)) < epsilon
             actions = jnp.where(explore, random_actions, greedy).astype(jnp.int32)
-            nxt = jax.vmap(env._step)(states, actions)
+            nxt = jax.vmap(env.step)(states, actions)
             episode_return = episode_return + jnp.where(finished, 0.0, nxt.reward)
             newly = nxt.done & ~finished
             revisit = jnp.any(jnp.all(jnp.abs(recent - nxt.setpoint[:, None, :]) < 1e-5, axis=-1), axis=-1)

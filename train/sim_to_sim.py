@@ -32,7 +32,7 @@ def run_mjx(policy: Policy, episodes: int, seed: int) -> EpisodeResults:
     @jax.jit
     def step(state):
         action = policy.act(state.obs).astype(np.int32)
-        return env._step(state, action)
+        return env.step(state, action)
 
     state = jax.jit(env.reset)(jax.random.key(seed))
     columns = {field.name: [] for field in dataclasses.fields(EpisodeResults)}

@@ -19,7 +19,7 @@ env = mjx_peg.make_env(pol.env_config)
 n = 256
 s = env.batch_reset(jax.random.PRNGKey(99), n)
 qf = jax.jit(lambda o: pol.q_values(o))
-step = jax.jit(jax.vmap(env._step))
+step = jax.jit(jax.vmap(env.step))
 sps, done, succ = [], np.zeros(n, bool), np.zeros(n, bool)
 for _t in range(100):
     a = jnp.argmax(qf(s.obs), -1).astype(jnp.int32)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import cv2
 
-from mjx_peg.cli import ArgumentParser
+from mjx_peg.usage import ArgumentParser
 from teleop.devices.tracking import ArucoMarkerDetector, ArucoPoseTracker, ColorMarkerDetector, DepthMarkerTracker
 
 FORMAT = "mjx-peg controller"

@@ -34,7 +34,7 @@ import pathlib
 import sys
 import time
 
-from mjx_peg.cli import ArgumentParser
+from mjx_peg.usage import ArgumentParser
 from teleop.cli import add_hardware_arguments, make_device, marker_config
 
 DEFAULT_CHECKPOINT = pathlib.Path("checkpoints/ddqn-gpu")
@@ -45,7 +45,7 @@ SIMULATED_DEVICES = ("scripted", "simulated")
 
 
 def _usage_error(message: str):
-    from mjx_peg.cli import UsageError
+    from mjx_peg.usage import UsageError
 
     return UsageError(message)
 
@@ -542,7 +542,10 @@ COMMANDS = {"run": run_main, "simulate": simulate_main, "sweep": sweep_main, "re
 
 
 def main(argv: list[str]) -> int:
-    """`mjx-peg study run|simulate|sweep|report ...`."""
+    """the user study: `study run`, `study simulate`, `study report`; `study sweep`
+
+    `mjx-peg study run|simulate|sweep|report ...`.
+    """
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
         return 0 if argv else 2
