@@ -542,7 +542,7 @@ COMMANDS = {"run": run_main, "simulate": simulate_main, "sweep": sweep_main, "re
 
 
 def main(argv: list[str]) -> int:
-    """user study: `study run`, `study simulate`, `study report` (and `sweep`)
+    """user study: `study run`, `study simulate`, `study report`, `sweep`
 
     `mjx-peg study run|simulate|sweep|report ...`.
     """
