@@ -248,6 +248,12 @@ class PegTransferEnv:
         return NUM_ACTIONS
 
     @property
+    def observation_shape(self) -> tuple[int, int, int]:
+        """(image_size, image_size, frame_stack) of the uint8 observations `State.obs`."""
+        render = self.config.render
+        return (render.image_size, render.image_size, render.frame_stack)
+
+    @property
     def actions(self) -> np.ndarray:
         """The (27, 3) action table `[dx_mm, dy_mm, droll_deg]` of this env's config."""
         return self._actions.copy()
