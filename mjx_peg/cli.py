@@ -2,7 +2,7 @@
 
     mjx-peg train [OPTIONS]          train a policy (see `mjx-peg train --help`)
     mjx-peg eval CHECKPOINT          evaluate a checkpoint's greedy policy
-    mjx-peg bench env|train|memory|gym|learner  benchmarks
+    mjx-peg bench env|train|memory|gym|learner|runtime  benchmarks (the benchmarks package)
     mjx-peg scene --write | --check  regenerate or check the shipped scene files
     mjx-peg teleop [OPTIONS]         interactive semi-autonomous session (see `mjx-peg teleop --help`)
     mjx-peg study run|simulate|report  the user study
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     commands = subcommands()
     if not commands:
-        print(f"mjx-peg: no subcommands installed (entry-point group {COMMAND_GROUP}); pip install -e .", file=sys.stderr)
+        print(f"mjx-peg: no subcommands installed (entry points {COMMAND_GROUP}); pip install -e .", file=sys.stderr)
         return 2
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage(commands))

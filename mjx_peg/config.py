@@ -99,7 +99,10 @@ class EnvConfig:
     scene_file: str | None = None
     """An MJCF file to use instead of the shipped scene of `layout`."""
     start_positions: tuple[int, ...] = (1, 2, 3)
-    """Positions (the paper's numbering, 1-3) the target is drawn from, uniformly."""
+    """Positions (numbered from 1, the paper's 1-3 by default) the target is drawn from, uniformly."""
+    position_pegs: tuple[int, ...] | None = None
+    """The pegs (indices into the layout's pegs, from 0) that are positions 1, 2, ...; None:
+    the layout's three (the paper's positions 1, 2, 3)."""
     dx_mm: float = 6.0
     """Step of the tool tip along x per action."""
     dy_mm: float = 8.0
@@ -133,10 +136,22 @@ class EnvConfig:
         check_field_types(self)
         _require(self.layout in LAYOUTS, "layout", f"unknown layout {self.layout!r}; choose one of {sorted(LAYOUTS)}")
         _require(len(self.start_positions) > 0, "start_positions", "must name at least one position")
+        num_pegs = len(LAYOUTS[self.layout]().pegs)
+        if self.position_pegs is not None:
+            _require(len(self.position_pegs) > 0, "position_pegs", "must name at least one peg")
+            _require(
+                all(p in range(num_pegs) for p in self.position_pegs),
+                "position_pegs",
+                f"{self.position_pegs}: the {self.layout!r} layout's pegs are 0 to {num_pegs - 1}",
+            )
+            _require(len(set(self.position_pegs)) == len(self.position_pegs), "position_pegs", "repeats a peg")
+        num_positions = self.num_positions
         _require(
-            all(p in (1, 2, 3) for p in self.start_positions),
+            all(p in range(1, num_positions + 1) for p in self.start_positions),
             "start_positions",
-            f"{self.start_positions}: positions are 1, 2 or 3",
+            f"{self.start_positions}: positions are 1 to {num_positions}"
+            if num_positions != 3
+            else f"{self.start_positions}: positions are 1, 2 or 3",
         )
         for name in ("dx_mm", "dy_mm", "droll_deg"):
             _require(getattr(self, name) > 0, name, "must be positive")
@@ -152,3 +167,10 @@ class EnvConfig:
             '"kinematic" moves the tool through whatever it meets; contacts need "servo"',
         )
         _require(isinstance(self.render, RenderConfig), "render", "must be a RenderConfig")
+
+    @property
+    def num_positions(self) -> int:
+        """How many positions the task has: `position_pegs`' length, else the layout's three."""
+        if self.position_pegs is not None:
+            return len(self.position_pegs)
+        return len(LAYOUTS[self.layout]().positions)

@@ -21,7 +21,7 @@ from mjx_peg import scene as scene_lib
 from mjx_peg.config import EnvConfig
 from mjx_peg.dimensions import scene_dimensions
 from mjx_peg.renderer import Renderer, geom_poses
-from mjx_peg.task import NUM_ACTIONS, action_table, grasp_errors, grasp_offset, paper_reward
+from mjx_peg.task import NUM_ACTIONS, PegTask, grasp_offset
 
 _MM = 1e-3
 
@@ -59,10 +59,6 @@ class State:
     def done(self) -> jax.Array:
         """The episode has ended; the next `step` starts a new one."""
         return self.terminated | self.truncated
-
-
-def _yaw_quat(yaw):
-    return jnp.stack([jnp.cos(yaw / 2), jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)])
 
 
 def check_actions(action) -> None:
@@ -112,41 +108,8 @@ class PegTransferEnv:
                 "python3 -m train.sim_to_sim"
             ) from None
         self.renderer = Renderer(self.mj_model, config.render)
-        m = self.mj_model
-
-        def qpos_of(joint: str) -> int:
-            return int(m.joint(joint).qposadr[0])
-
-        self._tool_qpos = np.array([qpos_of(j) for j in scene_lib.TOOL_JOINTS])
-        self._jaw_qpos = np.array([qpos_of(j) for j in scene_lib.JAW_JOINTS])
-        self._ring_qpos = qpos_of("ring_free")
-        self._ring_body = m.body(scene_lib.RING_BODY).id
-        self._tip_site = m.site(scene_lib.TIP_SITE).id
-        self._actuator_order = np.array([m.actuator(a).id for a in scene_lib.ACTUATORS])
-        # The ring's walls, read from the scene so a custom scene file stays consistent.
-        walls = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._ring_body]
-        self._side_midpoints_mm = (m.geom_pos[walls, :2] / _MM).astype(np.float32)
-        wall_axes = np.stack([_quat_x_axis(m.geom_quat[g]) for g in walls])
-        self._side_normals = (wall_axes[:, :2] / np.linalg.norm(wall_axes[:, :2], axis=-1, keepdims=True)).astype(
-            np.float32
-        )
-        wall_height = 2.0 * m.geom_size[walls[0], 2]
-        board_top = _board_top(m)
-        self._ring_z = board_top + 0.5 * wall_height
-        pegs = []
-        for index in self.layout.positions:
-            peg = m.geom(f"peg_{index}")
-            pegs.append(peg.pos[:2].copy())
-        self._position_xy = np.array(pegs, dtype=np.float32)
-        self._start_positions = np.array(config.start_positions, dtype=np.int32)
-        self._actions = action_table(config.dx_mm, config.dy_mm, config.droll_deg)
-        self._action_steps = self._actions * np.array([_MM, _MM, np.pi / 180.0], dtype=np.float32)
-        (x0, y0, x1, y1) = self.layout.workspace
-        roll_lo, roll_hi = m.jnt_range[m.joint("roll").id]
-        self._setpoint_low = np.array([x0 * _MM, y0 * _MM, roll_lo], dtype=np.float32)
-        self._setpoint_high = np.array([x1 * _MM, y1 * _MM, roll_hi], dtype=np.float32)
-        self._tip_height = self.layout.tip_height * _MM
-        self._jaw_open = np.radians(dims.instrument.jaw_open_deg)
+        self.task = PegTask.from_model(self.mj_model, config)
+        """The MDP's pure functions and static arrays, shared with the MuJoCo (C) env and the runtime."""
         self._base_data = mjx.make_data(self.mjx_model, impl="jax", device=device)
         self.observation_renderer = self.renderer
         if not config.contacts:
@@ -163,34 +126,44 @@ class PegTransferEnv:
         self._jitted_step = jax.jit(self._unbatched_step)
         self._jitted_reset = jax.jit(self._unbatched_reset)
 
-    def __copy__(self) -> PegTransferEnv:
-        """A shallow copy whose jitted step and reset are its own: they see what the copy
-        overrides (`render`, `observation_renderer`), not the original's."""
-        clone = object.__new__(type(self))
-        clone.__dict__.update(self.__dict__)
-        clone._bind_jitted()
-        return clone
+    def with_observation_renderer(self, renderer) -> PegTransferEnv:
+        """This env observed through `renderer`: a new env whose `render` (so its `reset`'s
+        and `step`'s frames) is `renderer.frame(geom_xpos, geom_xmat)`, with its own jitted
+        step and reset. Anything with `Renderer.frame`'s signature and output will do (e.g.
+        `env.renderer`, which casts every ray at every geom, unlike the windowed default).
+        It shares this env's model, task and constants; this env is unchanged."""
+        env = object.__new__(type(self))
+        env.__dict__.update(self.__dict__)
+        env.observation_renderer = renderer
+        env._bind_jitted()
+        return env
+
+    @property
+    def base_data(self) -> mjx.Data:
+        """The model's `mjx.Data` at rest (`mjx.make_data`: qpos0, nothing computed), on this
+        env's device: what each episode's start state is written into. Unbatched."""
+        return self._base_data
 
     def _reachable_geom_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Geom poses over the coarse task's reachable set: tip on a grid over the workspace
         (1 mm beyond it) and across the roll range, the ring on each position at many yaws."""
-        m = self.mj_model
+        m, task, g = self.mj_model, self.task, self.task.geometry
         data = mujoco.MjData(m)
         (x0, y0, x1, y1) = self.layout.workspace
-        roll_lo, roll_hi = m.jnt_range[m.joint("roll").id]
+        roll_lo, roll_hi = g.roll_range
         xs, ys = np.linspace(x0 - 1, x1 + 1, 9) * _MM, np.linspace(y0 - 1, y1 + 1, 9) * _MM
         rolls = np.linspace(roll_lo, roll_hi, 13)
         tools = np.array(np.meshgrid(xs, ys, rolls, indexing="ij")).reshape(3, -1).T
         yaws = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
-        rings = np.array([(x, y, yaw) for x, y in self._position_xy for yaw in yaws])
+        rings = np.array([(x, y, yaw) for x, y in task.positions_xy for yaw in yaws])
         xpos, xmat = [], []
         for k in range(max(len(tools), len(rings))):
             (x, y, roll), (rx, ry, yaw) = tools[k % len(tools)], rings[k % len(rings)]
             data.qpos[:] = m.qpos0
-            data.qpos[self._tool_qpos] = (x, y, self._tip_height, roll, 0.0, 0.0)
-            data.qpos[self._jaw_qpos] = self._jaw_open
+            data.qpos[g.tool_qpos] = task.tool_qpos(np.array([x, y, roll]))
+            data.qpos[g.jaw_qpos] = task.jaw_open
             yaw_quat = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-            data.qpos[self._ring_qpos : self._ring_qpos + 7] = (rx, ry, self._ring_z, *yaw_quat)
+            data.qpos[g.ring_qpos : g.ring_qpos + 7] = (rx, ry, task.ring_z, *yaw_quat)
             mujoco.mj_kinematics(m, data)
             xpos.append(data.geom_xpos.copy())
             xmat.append(data.geom_xmat.reshape(-1, 3, 3).copy())
@@ -206,33 +179,20 @@ class PegTransferEnv:
 
     def measure_grasp(self, data) -> tuple[jax.Array, jax.Array, jax.Array]:
         """d (mm), the angle error (degrees) and the index of the wall they refer to."""
-        return grasp_errors(*self._grasp_inputs(data))
+        return self.task.measure(*self.task.poses(data))
 
     def grasp_offset(self, data) -> tuple[jax.Array, jax.Array]:
         """Tip minus grasp point (mm, (2,)) and the signed angle error (degrees, in [-90, 90))
         of one mjx.Data or MjData (`mjx_peg.task.grasp_offset`)."""
-        offset, signed, _ = grasp_offset(*self._grasp_inputs(data))
+        offset, signed, _ = grasp_offset(*self.task.grasp_inputs(*self.task.poses(data)))
         return offset, signed
-
-    def _grasp_inputs(self, data):
-        site_xpos = jnp.asarray(data.site_xpos)[self._tip_site]
-        site_xmat = jnp.asarray(data.site_xmat).reshape(-1, 3, 3)[self._tip_site]
-        ring_xpos = jnp.asarray(data.xpos)[self._ring_body]
-        ring_xmat = jnp.asarray(data.xmat).reshape(-1, 3, 3)[self._ring_body]
-        return (
-            site_xpos[:2] / _MM,
-            site_xmat[:2, 0],
-            ring_xpos[:2] / _MM,
-            ring_xmat[:2, :2],
-            jnp.asarray(self._side_midpoints_mm),
-            jnp.asarray(self._side_normals),
-        )
 
     def ring_pose(self, data) -> tuple[jax.Array, jax.Array]:
         """The ring's centre (x, y) in metres and its yaw in radians, of an mjx.Data or MjData
         (leading batch axes kept)."""
-        xpos = jnp.asarray(data.xpos)[..., self._ring_body, :]
-        xmat = jnp.asarray(data.xmat).reshape(*jnp.shape(data.xpos)[:-2], -1, 3, 3)[..., self._ring_body, :, :]
+        ring = self.task.geometry.ring_body
+        xpos = jnp.asarray(data.xpos)[..., ring, :]
+        xmat = jnp.asarray(data.xmat).reshape(*jnp.shape(data.xpos)[:-2], -1, 3, 3)[..., ring, :, :]
         return xpos[..., :2], jnp.arctan2(xmat[..., 1, 0], xmat[..., 0, 0])
 
     def render(self, data) -> jax.Array:
@@ -245,7 +205,8 @@ class PegTransferEnv:
 
     @property
     def num_actions(self) -> int:
-        return NUM_ACTIONS
+        """Size of the discrete action set (27)."""
+        return self.task.num_actions
 
     @property
     def observation_shape(self) -> tuple[int, int, int]:
@@ -256,37 +217,23 @@ class PegTransferEnv:
     @property
     def actions(self) -> np.ndarray:
         """The (27, 3) action table `[dx_mm, dy_mm, droll_deg]` of this env's config."""
-        return self._actions.copy()
+        return self.task.actions.copy()
 
     # ----------------------------------------------------------------------------------
     # Pure functions
     # ----------------------------------------------------------------------------------
     def ctrl_for(self, setpoint, jaw):
-        """Actuator targets for a tip setpoint (x, y, roll) at the fixed height."""
-        targets = jnp.stack([setpoint[0], setpoint[1], jnp.asarray(self._tip_height), setpoint[2], 0.0, 0.0, jaw, jaw])
-        return jnp.zeros(self.mj_model.nu).at[self._actuator_order].set(targets)
+        """Actuator targets for a tip setpoint (x, y, roll) at the fixed height (`PegTask.ctrl_for`)."""
+        return self.task.ctrl_for(setpoint, jaw)
 
     def sample_start(self, rng):
         """A random start: (qpos, setpoint, position) with the target on a start position."""
-        k_pos, k_yaw, k_tip, k_roll = jax.random.split(rng, 4)
-        position = jax.random.choice(k_pos, jnp.asarray(self._start_positions))
-        ring_xy = jnp.asarray(self._position_xy)[position - 1]
-        yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2.0 * jnp.pi)
-        x0, y0, x1, y1 = self.layout.region_a
-        tip_xy = jax.random.uniform(k_tip, (2,), minval=jnp.array([x0, y0]) * _MM, maxval=jnp.array([x1, y1]) * _MM)
-        roll = jax.random.uniform(k_roll, (), minval=-jnp.pi / 2, maxval=jnp.pi / 2)
-        qpos = jnp.asarray(self.mj_model.qpos0, dtype=jnp.float32)
-        ring = jnp.concatenate([jnp.array([ring_xy[0], ring_xy[1], self._ring_z]), _yaw_quat(yaw)])
-        qpos = qpos.at[self._ring_qpos : self._ring_qpos + 7].set(ring)
-        tool = jnp.stack([tip_xy[0], tip_xy[1], jnp.asarray(self._tip_height), roll, 0.0, 0.0])
-        qpos = qpos.at[self._tool_qpos].set(tool)
-        qpos = qpos.at[self._jaw_qpos].set(self._jaw_open)
-        return qpos, jnp.stack([tip_xy[0], tip_xy[1], roll]), position.astype(jnp.int32)
+        return self.task.sample_start(rng)
 
     def _fresh(self, rng):
         """Physics and metrics of a new episode, before rendering."""
         qpos, setpoint, position = self.sample_start(rng)
-        data = self._base_data.replace(qpos=qpos, ctrl=self.ctrl_for(setpoint, self._jaw_open))
+        data = self._base_data.replace(qpos=qpos, ctrl=self.task.ctrl_for(setpoint))
         # Poses only: `mjx.step` runs the whole forward pass from qpos and qvel (zero here)
         # before it integrates, so the rest of `forward` would change nothing that follows.
         data = mjx.kinematics(self.mjx_model, data)
@@ -304,7 +251,7 @@ class PegTransferEnv:
         false = jnp.zeros((), bool)
         return State(
             data=data,
-            obs=jnp.repeat(frame[..., None], self.config.render.frame_stack, axis=-1),
+            obs=self.task.first_stack(frame),
             setpoint=setpoint,
             distance_mm=d,
             angle_error_deg=angle,
@@ -319,16 +266,15 @@ class PegTransferEnv:
 
     def next_setpoint(self, setpoint, action):
         """The setpoint (x, y, roll) after one action index, clamped to the workspace and roll range."""
-        step = jnp.asarray(self._action_steps)[jnp.clip(action, 0, NUM_ACTIONS - 1)]
-        return jnp.clip(setpoint + step, self._setpoint_low, self._setpoint_high)
+        return self.task.next_setpoint(setpoint, action)
 
     def _advance(self, state: State, action):
         """Applies one action: new setpoint, then physics substeps (servo) or poses (kinematic)."""
-        setpoint = self.next_setpoint(state.setpoint, action)
-        data = state.data.replace(ctrl=self.ctrl_for(setpoint, self._jaw_open))
+        setpoint = self.task.next_setpoint(state.setpoint, action)
+        data = state.data.replace(ctrl=self.task.ctrl_for(setpoint))
         if self.config.instrument == "kinematic":
-            tool = jnp.stack([setpoint[0], setpoint[1], jnp.asarray(self._tip_height), setpoint[2], 0.0, 0.0])
-            data = data.replace(qpos=data.qpos.at[self._tool_qpos].set(tool))
+            tool = self.task.tool_qpos(setpoint)
+            data = data.replace(qpos=data.qpos.at[self.task.geometry.tool_qpos].set(tool))
             return mjx.kinematics(self.mjx_model, data), setpoint
 
         def substep(data, _):
@@ -354,17 +300,15 @@ class PegTransferEnv:
         data = jax.tree.map(pick, fresh_data, stepped_data)
         setpoint = pick(fresh_setpoint, stepped_setpoint)
         d, angle, side = self.measure_grasp(data)
-        reward = paper_reward(state.distance_mm, d, state.angle_error_deg, angle, cfg.d_threshold_mm)
+        reward = self.task.reward(state.distance_mm, d, state.angle_error_deg, angle)
         step_count = jnp.where(reset, 0, state.step_count + 1)
-        success = (d <= cfg.success_distance_mm) & (angle <= cfg.success_angle_deg)
+        success = self.task.success(d, angle)
         terminated = ~reset & success
         truncated = ~reset & ~success & (step_count >= cfg.max_steps)
         frame = self.render(data)
-        pushed = jnp.concatenate([state.obs[..., 1:], frame[..., None]], axis=-1)
-        fresh_obs = jnp.repeat(frame[..., None], cfg.render.frame_stack, axis=-1)
         return State(
             data=data,
-            obs=jnp.where(reset, fresh_obs, pushed),
+            obs=self.task.push_frame(state.obs, frame, reset),
             setpoint=setpoint,
             distance_mm=d,
             angle_error_deg=angle,
@@ -397,17 +341,6 @@ class PegTransferEnv:
         """`batch_step` for concrete inputs: raises ValueError for bad indices first."""
         check_actions(actions)
         return self.batch_step(states, jnp.asarray(actions, jnp.int32))
-
-
-def _quat_x_axis(quat: np.ndarray) -> np.ndarray:
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=np.float64))
-    return mat.reshape(3, 3)[:, 0]
-
-
-def _board_top(model: mujoco.MjModel) -> float:
-    board = model.geom("board")
-    return float(board.pos[2] + board.size[2])
 
 
 def make_env(config: EnvConfig = EnvConfig()) -> PegTransferEnv:

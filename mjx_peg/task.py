@@ -1,17 +1,23 @@
-"""The coarse-control task: the action table, the grasp geometry and the paper's reward.
+"""The coarse-control task: the action table, the grasp geometry, the paper's reward, and
+`PegTask`, the MDP's pure functions on one scene and config.
 
-Everything here is a pure function of arrays and works on numpy and JAX inputs alike, so the
-MJX environment, the CPU runtime and the tests share one definition.
+Everything here is a pure function of arrays, so the MJX environment, the MuJoCo (C)
+environment, the interactive runtime and the tests share one definition.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
+import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
-from mjx_peg.dimensions import RingDimensions
+from mjx_peg.config import EnvConfig
+from mjx_peg.dimensions import RingDimensions, scene_dimensions
+from mjx_peg.geometry import SceneGeometry
 
 D_THRESHOLD_MM = 10.0
 """The paper's d_threshold: below it the reward switches from distance to angle."""
@@ -104,3 +110,185 @@ def grasp_offset(tip_xy_mm, jaw_axis_xy, ring_xy_mm, ring_rot_xy, side_midpoints
     delta = jnp.arctan2(jaw_axis_xy[1], jaw_axis_xy[0]) - jnp.arctan2(normal[1], normal[0])
     signed = jnp.mod(delta + jnp.pi / 2, jnp.pi) - jnp.pi / 2
     return tip_xy_mm - midpoints[side], jnp.degrees(signed), side
+
+
+_MM = 1e-3
+
+
+def _array_module(*values):
+    """jax.numpy if any value is a JAX array or tracer, else numpy (exact float64 arithmetic)."""
+    return jnp if any(isinstance(v, jax.Array | jax.core.Tracer) for v in values) else np
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PegTask:
+    """The coarse-control MDP written once: every runner (the MJX env, the MuJoCo (C) env,
+    the interactive runtime's autopilot) calls these pure functions.
+
+    Built from a scene model and an `EnvConfig` (`PegTask.from_model`); holds only static
+    arrays. Setpoints are (x m, y m, roll rad), as the actuators take them; distances in the
+    measurements are mm and angles degrees, as the paper writes them. Functions that take a
+    setpoint work on numpy (float64, exact) and JAX arrays alike; the others are JAX.
+    """
+
+    config: EnvConfig
+    geometry: SceneGeometry
+    actions: np.ndarray
+    """(num_actions, 3) `[dx_mm, dy_mm, droll_deg]` per action index (`action_table`)."""
+    action_steps: np.ndarray
+    """(num_actions, 3) float32 setpoint steps in metres and radians."""
+    setpoint_low: np.ndarray
+    """(3,) float32 lowest setpoint: the workspace's corner and the roll joint's lower limit."""
+    setpoint_high: np.ndarray
+    """(3,) float32 highest setpoint."""
+    tip_height: float
+    """The fixed height of the tool tip during coarse control (m)."""
+    jaw_open: float
+    """The jaws' opening during coarse control (rad)."""
+    ring_z: float
+    """Height of the ring's centre resting on the board (m)."""
+    positions_xy: np.ndarray
+    """(num_positions, 2) float32 centres (m) of the pegs that are positions 1, 2, ..."""
+    start_region: tuple[float, float, float, float]
+    """Where the tool tip starts (x0, y0, x1, y1) in mm: the layout's region A."""
+    side_midpoints_mm: np.ndarray
+    """(num_sides, 2) float32 wall midpoints in the ring's frame (mm)."""
+    side_normals: np.ndarray
+    """(num_sides, 2) float32 outward unit wall normals in the ring's frame."""
+    qpos0: np.ndarray
+    """(nq,) the model's reference joint positions."""
+    num_actuators: int
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel, config: EnvConfig) -> PegTask:
+        """The task on a scene built by `mjx_peg.scene` (or one with its names)."""
+        geometry = SceneGeometry.from_model(model)
+        dims = scene_dimensions(config.layout)
+        layout = dims.layout
+        pegs = config.position_pegs if config.position_pegs is not None else layout.positions
+        normals = geometry.wall_normals[:, :2]
+        actions = action_table(config.dx_mm, config.dy_mm, config.droll_deg)
+        (x0, y0, x1, y1) = layout.workspace
+        roll_lo, roll_hi = geometry.roll_range
+        return cls(
+            config=config,
+            geometry=geometry,
+            actions=actions,
+            action_steps=actions * np.array([_MM, _MM, np.pi / 180.0], dtype=np.float32),
+            setpoint_low=np.array([x0 * _MM, y0 * _MM, roll_lo], dtype=np.float32),
+            setpoint_high=np.array([x1 * _MM, y1 * _MM, roll_hi], dtype=np.float32),
+            tip_height=layout.tip_height * _MM,
+            jaw_open=float(np.radians(dims.instrument.jaw_open_deg)),
+            ring_z=geometry.board_top + 0.5 * geometry.wall_height,
+            positions_xy=np.array([model.geom(f"peg_{index}").pos[:2] for index in pegs], dtype=np.float32),
+            start_region=layout.region_a,
+            side_midpoints_mm=(geometry.wall_midpoints[:, :2] / _MM).astype(np.float32),
+            side_normals=(normals / np.linalg.norm(normals, axis=-1, keepdims=True)).astype(np.float32),
+            qpos0=np.asarray(model.qpos0).copy(),
+            num_actuators=int(model.nu),
+        )
+
+    @property
+    def num_actions(self) -> int:
+        """Size of the discrete action set."""
+        return len(self.actions)
+
+    @property
+    def observation_shape(self) -> tuple[int, int, int]:
+        """(image_size, image_size, frame_stack) of the uint8 observations."""
+        render = self.config.render
+        return (render.image_size, render.image_size, render.frame_stack)
+
+    # ----------------------------------------------------------------------------------
+    # Starts and actions
+    # ----------------------------------------------------------------------------------
+    def sample_start(self, rng: jax.Array):
+        """A random start (qpos, setpoint, position): the target on one of the config's start
+        positions at a uniform yaw, the tip uniform in region A, the roll uniform in +-90 deg."""
+        k_pos, k_yaw, k_tip, k_roll = jax.random.split(rng, 4)
+        position = jax.random.choice(k_pos, jnp.asarray(self.config.start_positions, jnp.int32))
+        ring_xy = jnp.asarray(self.positions_xy)[position - 1]
+        yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2.0 * jnp.pi)
+        x0, y0, x1, y1 = self.start_region
+        tip_xy = jax.random.uniform(k_tip, (2,), minval=jnp.array([x0, y0]) * _MM, maxval=jnp.array([x1, y1]) * _MM)
+        roll = jax.random.uniform(k_roll, (), minval=-jnp.pi / 2, maxval=jnp.pi / 2)
+        g = self.geometry
+        qpos = jnp.asarray(self.qpos0, dtype=jnp.float32)
+        yaw_quat = jnp.stack([jnp.cos(yaw / 2), jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)])
+        ring = jnp.concatenate([jnp.array([ring_xy[0], ring_xy[1], self.ring_z]), yaw_quat])
+        qpos = qpos.at[g.ring_qpos : g.ring_qpos + 7].set(ring)
+        qpos = qpos.at[g.tool_qpos].set(self.tool_qpos(jnp.stack([tip_xy[0], tip_xy[1], roll])))
+        qpos = qpos.at[g.jaw_qpos].set(self.jaw_open)
+        return qpos, jnp.stack([tip_xy[0], tip_xy[1], roll]), position.astype(jnp.int32)
+
+    def clamp_setpoint(self, setpoint):
+        """A setpoint (x m, y m, roll rad) clamped to the workspace and the roll range."""
+        xp = _array_module(setpoint)
+        return xp.clip(setpoint, self.setpoint_low, self.setpoint_high)
+
+    def next_setpoint(self, setpoint, action):
+        """The setpoint after one action index, clamped (out-of-range indices are clipped)."""
+        xp = _array_module(setpoint, action)
+        step = xp.asarray(self.action_steps)[xp.clip(action, 0, self.num_actions - 1)]
+        return self.clamp_setpoint(setpoint + step)
+
+    def tool_qpos(self, setpoint):
+        """The tool joints' positions (x, y, z, roll, pitch, yaw) that put the tip at a setpoint."""
+        xp = _array_module(setpoint)
+        return xp.stack([setpoint[0], setpoint[1], xp.asarray(self.tip_height), setpoint[2], 0.0, 0.0])
+
+    def ctrl_for(self, setpoint, jaw=None):
+        """Actuator targets (nu,) for a setpoint at the fixed height, jaws at `jaw` (rad;
+        default the coarse-control opening)."""
+        jaw = self.jaw_open if jaw is None else jaw
+        targets = jnp.stack([setpoint[0], setpoint[1], jnp.asarray(self.tip_height), setpoint[2], 0.0, 0.0, jaw, jaw])
+        return jnp.zeros(self.num_actuators).at[self.geometry.actuators].set(targets)
+
+    # ----------------------------------------------------------------------------------
+    # Measurements, reward, frames
+    # ----------------------------------------------------------------------------------
+    def grasp_inputs(self, site_xpos, site_xmat, ring_xpos, ring_xmat):
+        """The arguments of `grasp_errors`/`grasp_offset` from the tip site's and the ring's
+        world poses (metres; each `xmat` (3, 3) or (9,))."""
+        site_xmat = jnp.reshape(site_xmat, (3, 3))
+        ring_xmat = jnp.reshape(ring_xmat, (3, 3))
+        return (
+            jnp.asarray(site_xpos)[:2] / _MM,
+            site_xmat[:2, 0],
+            jnp.asarray(ring_xpos)[:2] / _MM,
+            ring_xmat[:2, :2],
+            jnp.asarray(self.side_midpoints_mm),
+            jnp.asarray(self.side_normals),
+        )
+
+    def poses(self, data):
+        """(tip site xpos, tip site xmat, ring xpos, ring xmat) of an mjx.Data or a MjData."""
+        g = self.geometry
+        return (
+            jnp.asarray(data.site_xpos)[g.tip_site],
+            jnp.asarray(data.site_xmat).reshape(-1, 3, 3)[g.tip_site],
+            jnp.asarray(data.xpos)[g.ring_body],
+            jnp.asarray(data.xmat).reshape(-1, 3, 3)[g.ring_body],
+        )
+
+    def measure(self, site_xpos, site_xmat, ring_xpos, ring_xmat):
+        """d (mm), the angle error (degrees) and the grasped wall's index, from the poses."""
+        return grasp_errors(*self.grasp_inputs(site_xpos, site_xmat, ring_xpos, ring_xmat))
+
+    def reward(self, d_t, d_next, angle_t, angle_next):
+        """Eq. 1 with the config's d_threshold."""
+        return paper_reward(d_t, d_next, angle_t, angle_next, self.config.d_threshold_mm)
+
+    def success(self, d, angle):
+        """The goal: d and the angle error within the config's success bounds."""
+        return (d <= self.config.success_distance_mm) & (angle <= self.config.success_angle_deg)
+
+    def push_frame(self, obs, frame, fresh):
+        """The frame stack after a new frame: shifted with the frame last, or (`fresh`, as a
+        reset does) the frame repeated `frame_stack` times."""
+        pushed = jnp.concatenate([obs[..., 1:], frame[..., None]], axis=-1)
+        return jnp.where(fresh, self.first_stack(frame), pushed)
+
+    def first_stack(self, frame):
+        """An episode's first frame stack: the frame repeated `frame_stack` times."""
+        return jnp.repeat(frame[..., None], self.config.render.frame_stack, axis=-1)

@@ -17,7 +17,7 @@ def test_targets_by_hand_for_batched_and_single_states(env, jit_batch_reset_step
     states, _ = jit_batch_reset_step(jax.random.key(3), jnp.zeros(5, jnp.int32))
     targets = np.asarray(jax.jit(lambda s: auxiliary_targets(env, s))(states))
     assert targets.shape == (5, AUX_SIZE) and targets.dtype == np.float32
-    ring = env._ring_qpos
+    ring = env.task.geometry.ring_qpos
     for k in range(5):
         qpos = np.asarray(states.data.qpos[k])
         w, z = qpos[ring + 3], qpos[ring + 6]
@@ -53,7 +53,7 @@ def test_targets_by_hand_for_batched_and_single_states(env, jit_batch_reset_step
 
 def test_shifting_the_whole_scene_leaves_the_offset_targets_alone(env, jit_reset, jit_forward):
     state = jit_reset(jax.random.key(4))
-    ring, tool = env._ring_qpos, env._tool_qpos
+    ring, tool = env.task.geometry.ring_qpos, env.task.geometry.tool_qpos
     shift = jnp.array([0.004, -0.003])
     qpos = state.data.qpos.at[ring : ring + 2].add(shift).at[tool[:2]].add(shift)
     moved = state.replace(data=jit_forward(state.data.replace(qpos=qpos)), setpoint=state.setpoint.at[:2].add(shift))

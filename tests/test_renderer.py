@@ -331,12 +331,12 @@ def coarse_task_poses(env, rng: np.random.Generator, count: int, tool_z: float |
         data.qpos[:] = model.qpos0
         tip = [rng.uniform(x0 - 1, x1 + 1) * 1e-3, rng.uniform(y0 - 1, y1 + 1) * 1e-3]
         z = env.layout.tip_height * 1e-3 if tool_z is None else tool_z
-        data.qpos[env._tool_qpos] = [*tip, z, rng.uniform(roll_lo, roll_hi), 0.0, 0.0]
-        data.qpos[env._jaw_qpos] = env._jaw_open
-        ring_xy = env._position_xy[rng.integers(len(env._position_xy))]
+        data.qpos[env.task.geometry.tool_qpos] = [*tip, z, rng.uniform(roll_lo, roll_hi), 0.0, 0.0]
+        data.qpos[env.task.geometry.jaw_qpos] = env.task.jaw_open
+        ring_xy = env.task.positions_xy[rng.integers(len(env.task.positions_xy))]
         yaw = rng.uniform(0, 2 * np.pi)
-        ring = env._ring_qpos
-        data.qpos[ring : ring + 7] = [*ring_xy, env._ring_z, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        ring = env.task.geometry.ring_qpos
+        data.qpos[ring : ring + 7] = [*ring_xy, env.task.ring_z, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
         mujoco.mj_kinematics(model, data)
         xpos.append(data.geom_xpos.copy())
         xmat.append(data.geom_xmat.reshape(-1, 3, 3).copy())

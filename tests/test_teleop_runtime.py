@@ -21,7 +21,7 @@ from teleop.autonomy import Mode
 from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
 from teleop.devices.base import Device, DeviceError
 from teleop.devices.replay import ReplayDevice
-from teleop.devices.scripted import OperatorConfig, ScriptedOperator
+from teleop.operators.scripted import OperatorConfig, ScriptedOperator
 from teleop.runtime import Autopilot, RealTimePacer, Session, SimulatedClock
 from teleop.session_log import override_latencies, read_log, trial_metrics
 
@@ -109,9 +109,9 @@ def test_auto_uses_the_env_mdp_and_its_pixels(env, policy, autopilot):
         setpoint_mm_deg = rng.uniform([-40, -35, -130], [60, 35, 130])
         action = int(rng.integers(27))
         env_setpoint = np.clip(
-            setpoint_mm_deg * [1e-3, 1e-3, math.pi / 180] + env._action_steps[action],
-            env._setpoint_low,
-            env._setpoint_high,
+            setpoint_mm_deg * [1e-3, 1e-3, math.pi / 180] + env.task.action_steps[action],
+            env.task.setpoint_low,
+            env.task.setpoint_high,
         )
         ours = session.auto_setpoint(setpoint_mm_deg, action) * [1e-3, 1e-3, math.pi / 180]
         np.testing.assert_allclose(ours, env_setpoint, rtol=0, atol=1e-6)
@@ -119,7 +119,7 @@ def test_auto_uses_the_env_mdp_and_its_pixels(env, policy, autopilot):
     session.start_trial(TRIAL)
     command = session._auto_pose(session.command)
     setpoint = np.array([*command.position_mm[:2] * 1e-3, math.radians(command.angles_deg[0])])
-    env_ctrl = np.asarray(env.ctrl_for(jnp.asarray(setpoint), env._jaw_open))[env._actuator_order]
+    env_ctrl = np.asarray(env.ctrl_for(jnp.asarray(setpoint), env.task.jaw_open))[env.task.geometry.actuators]
     np.testing.assert_allclose(session.actuator_targets(command), env_ctrl, atol=1e-6)
     # The policy's first observation is the env's frame of the same MjData, stacked as a reset stacks it.
     autopilot.decide(session.data, fresh=True)

@@ -32,7 +32,7 @@ for _t in range(100):
     if done.all():
         break
 sps = np.stack(sps, 1)  # n, T, 3
-lo, hi = env._setpoint_low, env._setpoint_high
+lo, hi = env.task.setpoint_low, env.task.setpoint_high
 fail = np.where(~succ)[0]
 cats = {"stuck": 0, "cycle": 0, "other": 0}
 clamp = {"roll": 0, "x or y": 0}

@@ -36,7 +36,7 @@ def sample(key):
     qpos, _sp, _pos = env.sample_start(k1)
     xy = jax.random.uniform(k2, (2,), minval=jnp.array([x0, y0]) * 1e-3, maxval=jnp.array([x1, y1]) * 1e-3)
     roll = jax.random.uniform(k3, (), minval=-jnp.pi / 2, maxval=jnp.pi / 2)
-    qpos = qpos.at[env._tool_qpos[:2]].set(xy).at[env._tool_qpos[3]].set(roll)
+    qpos = qpos.at[env.task.geometry.tool_qpos[:2]].set(xy).at[env.task.geometry.tool_qpos[3]].set(roll)
     data = mjx_peg.env.mjx.kinematics(env.mjx_model, env._base_data.replace(qpos=qpos))
     ring_xy, yaw = env.ring_pose(data)
     frame = env.render(data)
