@@ -155,7 +155,7 @@ class PegTransferEnv:
         rolls = np.linspace(roll_lo, roll_hi, 13)
         tools = np.array(np.meshgrid(xs, ys, rolls, indexing="ij")).reshape(3, -1).T
         yaws = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
-        rings = np.array([(x, y, yaw) for x, y in task.positions_xy for yaw in yaws])
+        rings = np.array([(x, y, yaw) for x, y in task.positions_xy.astype(np.float32) for yaw in yaws])
         xpos, xmat = [], []
         for k in range(max(len(tools), len(rings))):
             (x, y, roll), (rx, ry, yaw) = tools[k % len(tools)], rings[k % len(rings)]

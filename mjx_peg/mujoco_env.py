@@ -4,9 +4,10 @@
 action table, setpoint clamping and substeps, the same start distribution, the same d, angle
 error and grasp side (`mjx_peg.task.grasp_errors`), the same renderer (`mjx_peg.renderer`,
 jitted, called on the `MjData`'s geom poses), the same frame stack, reward (Eq. 1),
-termination and truncation. It shares rather than copies: it builds a `PegTransferEnv` of the
-same config for its static data and calls that env's pure helpers (`sample_start`,
-`next_setpoint`, `ctrl_for`, `measure_grasp`, `render`) under `jax.jit`; only the physics is
+termination and truncation. It shares rather than copies: the MDP's pure functions are the
+same `mjx_peg.task.PegTask` the MJX env steps (`sample_start`, `next_setpoint`, `ctrl_for`,
+`measure`, `reward`, `success`, `push_frame`), compiled with `jax.jit` where they take JAX
+arrays, and it renders with a `PegTransferEnv` of the same config; only the physics is
 `mujoco.mj_step`. The compiled helpers are cached per task, so many instances (a vector of
 Gymnasium envs) compile them once.
 
@@ -26,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import types
 from collections.abc import Callable
 
@@ -37,9 +37,7 @@ import numpy as np
 
 from mjx_peg import scene as scene_lib
 from mjx_peg.config import EnvConfig
-from mjx_peg.dimensions import scene_dimensions
 from mjx_peg.env import PegTransferEnv, State, check_actions
-from mjx_peg.task import NUM_ACTIONS, paper_reward
 
 # Fields of EnvConfig that only the episode logic reads (done here, in numpy), never the
 # static task data or the compiled helpers: configs that differ only in them share one compile.
@@ -103,26 +101,23 @@ class _Task(types.SimpleNamespace):
 @functools.lru_cache(maxsize=8)
 def _compiled_task(static_config: EnvConfig) -> _Task:
     env = PegTransferEnv(static_config)
-    jaw_open = np.float32(math.radians(scene_dimensions(static_config.layout).instrument.jaw_open_deg))
+    task = env.task
 
     def start(rng):
         # As PegTransferEnv.reset and its auto-reset do: split, draw from the second key.
         rng, key = jax.random.split(rng)
-        qpos, setpoint, position = env.sample_start(key)
-        return rng, qpos, setpoint, position, env.ctrl_for(setpoint, jaw_open)
-
-    def ctrl(setpoint):
-        return env.ctrl_for(setpoint, jaw_open)
+        qpos, setpoint, position = task.sample_start(key)
+        return rng, qpos, setpoint, position, task.ctrl_for(setpoint)
 
     def command(setpoint, action):
-        setpoint = env.next_setpoint(setpoint, action)
-        return setpoint, env.ctrl_for(setpoint, jaw_open)
+        setpoint = task.next_setpoint(setpoint, action)
+        return setpoint, task.ctrl_for(setpoint)
 
     def observe(geom_xpos, geom_xmat, site_xpos, site_xmat, xpos, xmat):
         data = types.SimpleNamespace(
             geom_xpos=geom_xpos, geom_xmat=geom_xmat, site_xpos=site_xpos, site_xmat=site_xmat, xpos=xpos, xmat=xmat
         )
-        d, angle, side = env.measure_grasp(data)
+        d, angle, side = task.measure(*task.poses(data))
         return env.render(data), d, angle, side
 
     def full_frame(geom_xpos, geom_xmat):
@@ -131,7 +126,7 @@ def _compiled_task(static_config: EnvConfig) -> _Task:
     return _Task(
         env=env,
         start=jax.jit(start),
-        ctrl=jax.jit(ctrl),
+        ctrl=jax.jit(task.ctrl_for),
         command=jax.jit(command),
         observe=jax.jit(observe),
         full_frame=jax.jit(full_frame),
@@ -166,6 +161,8 @@ class MujocoPegTransferEnv:
         self.config = dataclasses.replace(config, contacts=self.contacts, instrument="servo")
         self._task = _compiled_task(_static_config(config))
         self.mjx_env = self._task.env
+        self.task = dataclasses.replace(self.mjx_env.task, config=self.config)
+        """The MDP's pure functions (`mjx_peg.task.PegTask`), with this env's episode settings."""
         if self.contacts:
             # The full scene, as the file has it (MJX cannot compile its collisions; C can).
             self.model = scene_lib.load_scene(config.scene_file or scene_lib.asset_path(config.layout))
@@ -188,7 +185,7 @@ class MujocoPegTransferEnv:
     @property
     def num_actions(self) -> int:
         """Size of the discrete action set (27)."""
-        return NUM_ACTIONS
+        return self.task.num_actions
 
     @property
     def observation_shape(self) -> tuple[int, int, int]:
@@ -269,7 +266,7 @@ class MujocoPegTransferEnv:
         self._step_count = 0
         self._done = False
         frame = self._measure()
-        self._obs = np.repeat(frame[..., None], self.config.render.frame_stack, axis=-1)
+        self._obs = self.task.first_stack(frame)
         return self._obs.copy(), self.info
 
     def set_state_from(self, state: State) -> tuple[np.ndarray, dict]:
@@ -321,12 +318,12 @@ class MujocoPegTransferEnv:
         mujoco.mj_step(self.model, self.data, nstep=cfg.substeps)
         d_before, angle_before = self._distance, self._angle
         frame = self._measure()
-        reward = float(paper_reward(d_before, self._distance, angle_before, self._angle, cfg.d_threshold_mm))
+        reward = float(self.task.reward(d_before, self._distance, angle_before, self._angle))
         self._step_count += 1
-        terminated = bool(self._distance <= cfg.success_distance_mm and self._angle <= cfg.success_angle_deg)
+        terminated = bool(self.task.success(self._distance, self._angle))
         truncated = not terminated and self._step_count >= cfg.max_steps
         self._done = terminated or truncated
-        self._obs = np.concatenate([self._obs[..., 1:], frame[..., None]], axis=-1)
+        self._obs = self.task.push_frame(self._obs, frame, False)
         return self._obs.copy(), reward, terminated, truncated, {**self.info, "is_success": terminated}
 
     def _measure(self) -> np.ndarray:

@@ -141,14 +141,15 @@ class PegTask:
     """(3,) float32 lowest setpoint: the workspace's corner and the roll joint's lower limit."""
     setpoint_high: np.ndarray
     """(3,) float32 highest setpoint."""
-    tip_height: float
-    """The fixed height of the tool tip during coarse control (m)."""
-    jaw_open: float
-    """The jaws' opening during coarse control (rad)."""
+    tip_height_mm: float
+    """The fixed height of the tool tip during coarse control (mm)."""
+    jaw_open_deg: float
+    """The jaws' opening during coarse control (degrees)."""
     ring_z: float
     """Height of the ring's centre resting on the board (m)."""
     positions_xy: np.ndarray
-    """(num_positions, 2) float32 centres (m) of the pegs that are positions 1, 2, ..."""
+    """(num_positions, 2) centres (m) of the pegs that are positions 1, 2, ... (float64, as
+    the model has them; JAX functions see them as float32)."""
     start_region: tuple[float, float, float, float]
     """Where the tool tip starts (x0, y0, x1, y1) in mm: the layout's region A."""
     side_midpoints_mm: np.ndarray
@@ -177,16 +178,26 @@ class PegTask:
             action_steps=actions * np.array([_MM, _MM, np.pi / 180.0], dtype=np.float32),
             setpoint_low=np.array([x0 * _MM, y0 * _MM, roll_lo], dtype=np.float32),
             setpoint_high=np.array([x1 * _MM, y1 * _MM, roll_hi], dtype=np.float32),
-            tip_height=layout.tip_height * _MM,
-            jaw_open=float(np.radians(dims.instrument.jaw_open_deg)),
+            tip_height_mm=layout.tip_height,
+            jaw_open_deg=dims.instrument.jaw_open_deg,
             ring_z=geometry.board_top + 0.5 * geometry.wall_height,
-            positions_xy=np.array([model.geom(f"peg_{index}").pos[:2] for index in pegs], dtype=np.float32),
+            positions_xy=np.array([model.geom(f"peg_{index}").pos[:2] for index in pegs]),
             start_region=layout.region_a,
             side_midpoints_mm=(geometry.wall_midpoints[:, :2] / _MM).astype(np.float32),
             side_normals=(normals / np.linalg.norm(normals, axis=-1, keepdims=True)).astype(np.float32),
             qpos0=np.asarray(model.qpos0).copy(),
             num_actuators=int(model.nu),
         )
+
+    @property
+    def tip_height(self) -> float:
+        """The fixed tip height in metres."""
+        return self.tip_height_mm * _MM
+
+    @property
+    def jaw_open(self) -> float:
+        """The coarse-control jaw opening in radians."""
+        return float(np.radians(self.jaw_open_deg))
 
     @property
     def num_actions(self) -> int:
@@ -207,7 +218,7 @@ class PegTask:
         positions at a uniform yaw, the tip uniform in region A, the roll uniform in +-90 deg."""
         k_pos, k_yaw, k_tip, k_roll = jax.random.split(rng, 4)
         position = jax.random.choice(k_pos, jnp.asarray(self.config.start_positions, jnp.int32))
-        ring_xy = jnp.asarray(self.positions_xy)[position - 1]
+        ring_xy = jnp.asarray(self.positions_xy, jnp.float32)[position - 1]
         yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2.0 * jnp.pi)
         x0, y0, x1, y1 = self.start_region
         tip_xy = jax.random.uniform(k_tip, (2,), minval=jnp.array([x0, y0]) * _MM, maxval=jnp.array([x1, y1]) * _MM)
@@ -285,10 +296,11 @@ class PegTask:
 
     def push_frame(self, obs, frame, fresh):
         """The frame stack after a new frame: shifted with the frame last, or (`fresh`, as a
-        reset does) the frame repeated `frame_stack` times."""
-        pushed = jnp.concatenate([obs[..., 1:], frame[..., None]], axis=-1)
-        return jnp.where(fresh, self.first_stack(frame), pushed)
+        reset does) the frame repeated `frame_stack` times. numpy in, numpy out."""
+        xp = _array_module(obs, frame, fresh)
+        pushed = xp.concatenate([obs[..., 1:], frame[..., None]], axis=-1)
+        return xp.where(fresh, self.first_stack(frame), pushed)
 
     def first_stack(self, frame):
         """An episode's first frame stack: the frame repeated `frame_stack` times."""
-        return jnp.repeat(frame[..., None], self.config.render.frame_stack, axis=-1)
+        return _array_module(frame).repeat(frame[..., None], self.config.render.frame_stack, axis=-1)

@@ -54,7 +54,7 @@ from mjx_peg import scripted
 from mjx_peg.config import EnvConfig
 from mjx_peg.dimensions import scene_dimensions
 from mjx_peg.renderer import Renderer
-from mjx_peg.task import action_table, grasp_errors
+from mjx_peg.task import PegTask
 from teleop import autonomy as autonomy_lib
 from teleop import mapping as mapping_lib
 from teleop.autonomy import Mode
@@ -64,6 +64,8 @@ from teleop.mapping import ToolCommand
 from teleop.session_log import LOG_FORMAT, SessionLog, controller_travel_mm
 
 _MM = 1e-3
+_SETPOINT_SI = np.array([_MM, _MM, math.pi / 180.0])
+"""(x mm, y mm, roll deg) -> (x m, y m, roll rad): the runtime's setpoint units to the task's."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -266,24 +268,16 @@ class RunStats:
 # The policy at the runtime
 # ---------------------------------------------------------------------------------------
 class GraspMeter:
-    """d (mm) and the angle error (degrees) of a `MjData`, as the env measures them (jitted)."""
+    """d (mm) and the angle error (degrees) of a `MjData`: the task's `measure`, jitted."""
 
-    def __init__(self, model: mujoco.MjModel):
-        geometry = scripted.SceneGeometry.from_model(model)
-        self._tip = geometry.tip_site
-        self._ring = geometry.ring_body
-        midpoints = (geometry.wall_midpoints[:, :2] / _MM).astype(np.float32)
-        normals = geometry.wall_normals[:, :2]
-        normals = (normals / np.linalg.norm(normals, axis=-1, keepdims=True)).astype(np.float32)
-        self._sides = (jnp.asarray(midpoints), jnp.asarray(normals))
-        self._measure = jax.jit(self.measure_arrays)
-
-    def measure_arrays(self, site_xpos, site_xmat, ring_xpos, ring_xmat):
-        """Pure: d, angle, side from the tip site's and the ring's world poses (metres)."""
-        return grasp_errors(site_xpos[:2] / _MM, site_xmat[:2, 0], ring_xpos[:2] / _MM, ring_xmat[:2, :2], *self._sides)
+    def __init__(self, task: PegTask):
+        self.task = task
+        self._tip = task.geometry.tip_site
+        self._ring = task.geometry.ring_body
+        self._measure = jax.jit(task.measure)
 
     def poses(self, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
-        """The arrays `measure_arrays` reads, as float32."""
+        """The arrays `PegTask.measure` reads, as float32."""
         return (
             np.asarray(data.site_xpos[self._tip], np.float32),
             np.asarray(data.site_xmat[self._tip], np.float32).reshape(3, 3),
@@ -308,22 +302,21 @@ class Autopilot:
     def __init__(self, policy, model: mujoco.MjModel):
         self.policy = policy
         self.env_config: EnvConfig = policy.env_config
+        self.task = PegTask.from_model(model, self.env_config)
         self.renderer = Renderer(model, self.env_config.render)
-        self.meter = GraspMeter(model)
+        self.meter = GraspMeter(self.task)
         network = policy.network
-        stack = self.env_config.render.frame_stack
+        task = self.task
 
         def decide(params, obs, fresh, geom_xpos, geom_xmat, site_xpos, site_xmat, ring_xpos, ring_xmat):
             frame = self.renderer.frame(geom_xpos, geom_xmat)  # (H, W) uint8
-            pushed = jnp.concatenate([obs[..., 1:], frame[..., None]], axis=-1)
-            obs = jnp.where(fresh, jnp.repeat(frame[..., None], stack, axis=-1), pushed)
+            obs = task.push_frame(obs, frame, fresh)
             q = network.apply(params, obs[None])[0]  # (27,)
-            d, angle, side = self.meter.measure_arrays(site_xpos, site_xmat, ring_xpos, ring_xmat)
+            d, angle, side = task.measure(site_xpos, site_xmat, ring_xpos, ring_xmat)
             return obs, jnp.argmax(q).astype(jnp.int32), d, angle, side
 
         self._decide = jax.jit(decide)
-        size = self.env_config.render.image_size
-        self._empty = np.zeros((size, size, stack), np.uint8)
+        self._empty = np.zeros(task.observation_shape, np.uint8)
         self.obs = self._empty
 
     def decide(self, data: mujoco.MjData, fresh: bool) -> tuple[int, float, float, float]:
@@ -420,9 +413,10 @@ class Session:
         self.model = scene_lib.load_scene(path)  # contacts and gravity on: the real task
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
-        self.geometry = scripted.SceneGeometry.from_model(self.model)
-        dims = scene_dimensions(env_config.layout)
-        self.layout = dims.layout
+        self.task = PegTask.from_model(self.model, env_config)
+        """AUTO's MDP: the training env's pure functions on this scene."""
+        self.geometry = self.task.geometry
+        self.layout = scene_dimensions(env_config.layout).layout
         self.dt = env_config.substeps * self.model.opt.timestep
         """Control period: one tick, one policy decision (s)."""
 
@@ -434,23 +428,13 @@ class Session:
         self._wrist_height_mm = float(wrist.pos[2]) / _MM
         if abs(m.site(scene_lib.TIP_SITE).pos[2] / _MM + self._wrist_height_mm) > 1e-6:
             raise ValueError("scene: the tip site must sit below the wrist pivot by the wrist's height")
-        # AUTO's MDP, as PegTransferEnv defines it: setpoint (x mm, y mm, roll deg) steps,
-        # clamped to the workspace and the roll range, at the fixed height, jaws at the env's opening.
-        self._action_steps = action_table(env_config.dx_mm, env_config.dy_mm, env_config.droll_deg).astype(np.float64)
         x0, y0, x1, y1 = self.layout.workspace
-        self._auto_low = np.array([x0, y0, joint_deg[0][0]])
-        self._auto_high = np.array([x1, y1, joint_deg[0][1]])
-        self._tip_height_mm = self.layout.tip_height
         self.tool_region_mm = config.tool_region_mm if config.tool_region_mm is not None else self.layout.region_a
         """Where the instrument starts and is reset to (x0, y0, x1, y1): the config's, else region A."""
         rx0, ry0, rx1, ry1 = self.tool_region_mm
         if not (x0 <= rx0 and rx1 <= x1 and y0 <= ry0 and ry1 <= y1):
             raise ValueError(f"tool_region_mm: {self.tool_region_mm} is outside the workspace {self.layout.workspace}")
-        self._auto_jaw_deg = dims.instrument.jaw_open_deg
-        self._pegs_mm = {
-            p: m.geom(f"peg_{self.layout.positions[p - 1]}").pos[:2] / _MM
-            for p in range(1, len(self.layout.positions) + 1)
-        }
+        self._pegs_mm = {p: xy / _MM for p, xy in enumerate(self.task.positions_xy, start=1)}
         instrument = m.body("instrument").id
         self._tool_geoms = {g for g in range(m.ngeom) if m.body_rootid[m.geom_bodyid[g]] == instrument}
         self._ring_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self.geometry.ring_body}
@@ -472,7 +456,7 @@ class Session:
             self.autopilot = autopilot
         else:
             self.autopilot = None
-        self.meter = self.autopilot.meter if self.autopilot is not None else GraspMeter(self.model)
+        self.meter = self.autopilot.meter if self.autopilot is not None else GraspMeter(self.task)
         self.meter(self.data)  # compile now: the first tick would stall a live session
         self._rng = np.random.default_rng(config.seed)
         self.log = SessionLog(log_path, config.log_flush_s) if log_path is not None else None
@@ -548,15 +532,18 @@ class Session:
         self.data.ctrl[self.geometry.actuators] = self.actuator_targets(command)
 
     def auto_setpoint(self, setpoint: np.ndarray, action: int) -> np.ndarray:
-        """AUTO's MDP: the setpoint (x mm, y mm, roll deg) after `action`, clamped as the env clamps it."""
-        return np.clip(setpoint + self._action_steps[action], self._auto_low, self._auto_high)
+        """AUTO's MDP: the setpoint (x mm, y mm, roll deg) after `action` (the task's `next_setpoint`)."""
+        return self.task.next_setpoint(np.asarray(setpoint, float) * _SETPOINT_SI, action) / _SETPOINT_SI
 
     def _auto_pose(self, command: ToolCommand) -> ToolCommand:
         """The coarse-control pose nearest `command`: fixed height, wrist straight, env's jaw opening."""
-        x, y, roll = np.clip(
-            [command.position_mm[0], command.position_mm[1], command.angles_deg[0]], self._auto_low, self._auto_high
-        )
-        return ToolCommand([x, y, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
+        setpoint = np.array([command.position_mm[0], command.position_mm[1], command.angles_deg[0]])
+        x, y, roll = self.task.clamp_setpoint(setpoint * _SETPOINT_SI) / _SETPOINT_SI
+        return self._coarse_command(x, y, roll)
+
+    def _coarse_command(self, x_mm: float, y_mm: float, roll_deg: float) -> ToolCommand:
+        """The command of a coarse-control setpoint: the task's tip height, wrist straight, jaws open."""
+        return ToolCommand([x_mm, y_mm, self.task.tip_height_mm], [roll_deg, 0.0, 0.0], self.task.jaw_open_deg)
 
     def _auto_command(self, previous: ToolCommand, events: list[str]) -> ToolCommand:
         """AUTO's command for this tick: towards the coarse pose, then towards each action's setpoint."""
@@ -606,8 +593,7 @@ class Session:
         self._auto_windows[window] += 1
         self._setpoint = self.auto_setpoint(self._setpoint, action)
         self._auto_history.append(self._setpoint_key(self._setpoint))
-        x, y, roll = self._setpoint
-        self._auto_goal = ToolCommand([x, y, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
+        self._auto_goal = self._coarse_command(*self._setpoint)
         self._autonomy = autonomy_lib.count_decision(self._autonomy)
         self._decisions += 1
         return action, d, angle, latency
@@ -635,10 +621,8 @@ class Session:
         else:
             tool_xy = np.asarray(trial.tool_xy_mm, float)
         roll = rng.uniform(-90.0, 90.0) if trial.tool_roll_deg is None else trial.tool_roll_deg
-        start = ToolCommand([*tool_xy, self._tip_height_mm], [roll, 0.0, 0.0], self._auto_jaw_deg)
-        scripted.place_tool(
-            self.model, self.data, start.position_mm * _MM, math.radians(roll), math.radians(self._auto_jaw_deg)
-        )
+        start = self._coarse_command(*tool_xy, roll)
+        scripted.place_tool(self.model, self.data, start.position_mm * _MM, math.radians(roll), self.task.jaw_open)
         self._apply(start)
         mujoco.mj_forward(self.model, self.data)
         self._staged = (trial, start)

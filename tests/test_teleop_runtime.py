@@ -99,25 +99,30 @@ def command_steps(records):
 # ---------------------------------------------------------------------------------------
 # AUTO is the training env's MDP
 # ---------------------------------------------------------------------------------------
-def test_auto_uses_the_env_mdp_and_its_pixels(env, policy, autopilot):
-    session = Session(
-        ScriptedOperator(SceneGeometry.from_model(autopilot.renderer._model)), policy, SEMI, autopilot=autopilot
-    )
+def test_auto_uses_the_env_mdp_and_its_pixels(env, policy, model, autopilot):
+    session = Session(ScriptedOperator(SceneGeometry.from_model(model)), policy, SEMI, autopilot=autopilot)
     assert session.dt == pytest.approx(env.config.substeps * env.mj_model.opt.timestep)
+    # One task: the runtime's (full scene, contacts on) has the policy's env config and the
+    # training env's arrays (the instrument's model, servo or kinematic, is no part of it).
+    assert session.task.config == autopilot.task.config == policy.env_config
+    for name in ("action_steps", "setpoint_low", "setpoint_high", "positions_xy", "side_midpoints_mm", "side_normals"):
+        np.testing.assert_array_equal(getattr(session.task, name), getattr(env.task, name), err_msg=name)
+    assert (session.task.tip_height, session.task.jaw_open, session.task.ring_z) == (
+        env.task.tip_height,
+        env.task.jaw_open,
+        env.task.ring_z,
+    )
     rng = np.random.default_rng(0)
     for _ in range(50):
         setpoint_mm_deg = rng.uniform([-40, -35, -130], [60, 35, 130])
         action = int(rng.integers(27))
-        env_setpoint = np.clip(
-            setpoint_mm_deg * [1e-3, 1e-3, math.pi / 180] + env.task.action_steps[action],
-            env.task.setpoint_low,
-            env.task.setpoint_high,
-        )
+        env_setpoint = np.asarray(env.next_setpoint(jnp.asarray(setpoint_mm_deg * [1e-3, 1e-3, math.pi / 180]), action))
         ours = session.auto_setpoint(setpoint_mm_deg, action) * [1e-3, 1e-3, math.pi / 180]
         np.testing.assert_allclose(ours, env_setpoint, rtol=0, atol=1e-6)
-    # The AUTO command's actuator targets are the env's ctrl for the same setpoint.
+    # The AUTO command's actuator targets are the env's ctrl for the same setpoint (a trial
+    # starts the tool at a coarse-control pose).
     session.start_trial(TRIAL)
-    command = session._auto_pose(session.command)
+    command = session.command
     setpoint = np.array([*command.position_mm[:2] * 1e-3, math.radians(command.angles_deg[0])])
     env_ctrl = np.asarray(env.ctrl_for(jnp.asarray(setpoint), env.task.jaw_open))[env.task.geometry.actuators]
     np.testing.assert_allclose(session.actuator_targets(command), env_ctrl, atol=1e-6)
@@ -478,7 +483,7 @@ def test_cli_bad_input_exits_2_with_one_line(argv, message, tmp_path, capsys):
 
 
 def test_bench_reports_latency_and_real_time_factor(policy, autopilot):
-    from teleop.bench import format_report, run_bench
+    from benchmarks.runtime import format_report, run_bench
 
     report = run_bench(policy, auto_seconds=1.0, realtime_seconds=0.0, autopilot=autopilot, sessions=2)
     auto = report["auto"]
