@@ -26,6 +26,7 @@ import textwrap
 import time
 
 from mjx_peg.usage import ArgumentParser
+from teleop.factory import make_device, marker_config
 
 DEVICES = ("handheld", "webcam", "keyboard", "replay", "scripted")
 
@@ -101,74 +102,6 @@ def newest_policy(root: pathlib.Path = pathlib.Path("checkpoints")) -> pathlib.P
         return None
     candidates = [p.parent for p in root.glob("**/policy.json") if not p.parent.name.startswith(".")]
     return max(candidates, key=lambda p: (p / "policy.json").stat().st_mtime) if candidates else None
-
-
-def marker_config(args):
-    """The tracked marker: the controller file's, else the device's default (`--marker` for the handheld)."""
-    from teleop.devices.marker import MarkerConfig
-
-    if args.controller is not None:
-        if args.marker is not None:
-            raise _usage_error("--marker: the controller file names the marker; drop one of them")
-        try:
-            marker = MarkerConfig.from_json(args.controller)
-        except ValueError as error:
-            raise _usage_error(str(error)) from None
-    else:
-        color = args.marker == "color" or (args.device == "handheld" and args.marker is None)
-        marker = MarkerConfig(kind="color" if color else "aruco")
-    if args.device == "webcam" and marker.kind != "aruco":
-        raise _usage_error("--device webcam tracks an ArUco marker; a colour marker needs --device handheld")
-    return marker
-
-
-def make_device(args, model, mapping, clock):
-    """The named device (hardware modules imported only when named)."""
-    from teleop.devices.base import DeviceError
-
-    if args.device == "scripted":
-        from mjx_peg.scripted import SceneGeometry
-        from teleop.devices.scripted import ScriptedOperator
-
-        return ScriptedOperator(SceneGeometry.from_model(model), mapping, clock=clock)
-    if args.device == "replay":
-        from teleop.devices.replay import ReplayDevice
-
-        if args.replay_log is None:
-            raise _usage_error("--device replay needs --replay-log LOG")
-        return ReplayDevice(args.replay_log, clock=clock)
-    if args.device == "keyboard":
-        from teleop.devices.keyboard import KeyboardMouseDevice
-
-        if args.headless:
-            raise _usage_error("--device keyboard needs the window (drop --headless)")
-        return KeyboardMouseDevice(speed_mm_s=args.key_speed / args.scale, clock=clock)
-    marker = marker_config(args)
-    try:
-        if args.device == "handheld":
-            from teleop.devices.handheld import HandheldController
-
-            if args.camera is not None and not pathlib.Path(args.camera).is_dir():
-                raise _usage_error(f"--camera {args.camera}: the handheld plays a recorded RGB-D folder, not found")
-            return HandheldController.open(
-                marker, recording=args.camera, imu_port=args.imu_port, pedal_path=args.pedal, loop=args.loop
-            )
-        from teleop.devices.webcam import WebcamController
-
-        camera = "0" if args.camera is None else args.camera
-        camera = int(camera) if camera.isdigit() else camera
-        return WebcamController.open_camera(
-            camera=camera,
-            intrinsics=args.intrinsics,
-            marker=marker,
-            imu_port=args.imu_port,
-            pedal_path=args.pedal,
-            loop=args.loop,
-        )
-    except ImportError as error:
-        raise _usage_error(f"--device {args.device}: needs a missing package ({error.name})") from None
-    except DeviceError as error:
-        raise _usage_error(str(error)) from None
 
 
 def run_main(argv: list[str]) -> int:

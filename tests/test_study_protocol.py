@@ -9,9 +9,9 @@ import pytest
 from mjx_peg import scene as scene_lib
 from mjx_peg import scripted
 from teleop.config import AutonomyConfig, SessionConfig
+from teleop.operators import participant as om
 from teleop.runtime import Session, SimulatedClock
 from teleop.session_log import read_log
-from teleop.study import operator_model as om
 from teleop.study.protocol import (
     LEG_SEQUENCE,
     Leg,

@@ -18,9 +18,9 @@ import pytest
 
 from mjx_peg import scene as scene_lib
 from mjx_peg.scripted import SceneGeometry
+from teleop.operators import participant as om
 from teleop.runtime import Autopilot, Session, SimulatedClock
 from teleop.session_log import read_log, trial_metrics
-from teleop.study import operator_model as om
 from teleop.study import sweep as sweep_lib
 from teleop.study.protocol import Leg, leg_trial
 from teleop.study.report import report

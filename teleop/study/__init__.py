@@ -1,1 +1,4 @@
-"""The user study: protocol, simulated participants, grasp-pose feedback, study folder, report, CLI."""
+"""The user study: protocol, grasp-pose feedback, study folder, report, CLI.
+
+Its simulated participants are operators: `teleop.operators.participant`.
+"""

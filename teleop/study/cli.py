@@ -14,7 +14,7 @@
 2 to 3, reset, 3 to 1; `--repeats` times) in the interactive runtime: each leg's
 instruction is printed and shown in the window, each leg starts when the
 participant presses Enter, and the summary stays on screen until the window is
-closed. `simulate` runs simulated participants (`teleop.study.operator_model`)
+closed. `simulate` runs simulated participants (`teleop.operators.participant`)
 headless, their hands seen through a model of the tracking apparatus; `sweep`
 runs them once per value of an assumed operator parameter, a scene, runtime or
 apparatus factor (`teleop.study.sweep`); `report` prints Table 1, its M and
@@ -35,7 +35,8 @@ import sys
 import time
 
 from mjx_peg.usage import ArgumentParser
-from teleop.cli import add_hardware_arguments, make_device, marker_config
+from teleop.cli import add_hardware_arguments
+from teleop.factory import make_device, marker_config
 
 DEFAULT_CHECKPOINT = pathlib.Path("checkpoints/ddqn-gpu")
 """The trained policy the study uses unless `--checkpoint` names another."""
@@ -158,7 +159,7 @@ def run_main(argv: list[str]) -> int:
     config = session_config(args.condition, args.seed, env, mapping=mapping, autonomy=autonomy)
     model = scene_lib.load_scene(env.scene_file or scene_lib.asset_path(env.layout))
     clock = SimulatedClock() if simulated else time.monotonic
-    device, extra = _make_device(args, model, mapping, clock, condition)
+    device, extra = _study_device(args, model, mapping, clock, condition)
     overlays = [GraspPoseOverlay()] if condition == "semi-feedback" else []
     if simulated:
         overlays.append(TextLabel(f"SIMULATED participant ({args.device})"))
@@ -277,20 +278,19 @@ class _StudyWindow:
             self.window.close()
 
 
-def _make_device(args, model, mapping, clock, condition):
+def _study_device(args, model, mapping, clock, condition):
     """The named device, and a function giving its extra results fields (the simulated participant's model)."""
     if args.device == "simulated":
         import numpy as np
 
         from mjx_peg.scripted import SceneGeometry
-        from teleop.study.operator_model import SimulatedParticipant, draw_participant
+        from teleop.operators.participant import SimulatedParticipant, draw_participant
 
         params = draw_participant(np.random.default_rng([args.seed, 1]))
         device = SimulatedParticipant(
             SceneGeometry.from_model(model), params, mapping, feedback=condition == "semi-feedback", clock=clock
         )
         return device, lambda: {"operator": {"params": dataclasses.asdict(params), "feedback": device.feedback}}
-    args.replay_log = None
     return make_device(args, model, mapping, clock), None
 
 

@@ -250,7 +250,7 @@ def _pct(value: float) -> str:
 def format_table1(table: Table1, study_path: str | pathlib.Path = "") -> str:
     """Table 1 as text, with the paper's numbers beside it and the per-participant table below."""
     label = "SIMULATED " if table.simulated else ""
-    who = "simulated participants (teleop.study.operator_model)" if table.simulated else "participants"
+    who = "simulated participants (teleop.operators.participant)" if table.simulated else "participants"
     lines = [
         f"{label}user study {study_path}: {table.participants} {who}",
         f"{label}Table 1: per procedure (1->2, 2->3, 3->1); mean ± sd over participants",

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from teleop.study.operator_model import ParticipantParams, TaskWidths, fitts_time
+from teleop.operators.participant import ParticipantParams, TaskWidths, fitts_time
 
 
 @dataclasses.dataclass(frozen=True)

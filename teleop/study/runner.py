@@ -1,8 +1,9 @@
 """Running study sessions: one participant, one condition, the whole protocol, into the study folder.
 
 `run_study_session` is shared by the real study (`mjx-peg study run`, a person in the window)
-and the simulated one; `simulate_study` draws N simulated participants (`operator_model`) and
-runs each through every condition, headless on CPU, reusing one compiled `Autopilot`.
+and the simulated one; `simulate_study` draws N simulated participants
+(`teleop.operators.participant`) and runs each through every condition, headless on CPU, reusing
+one compiled `Autopilot`.
 """
 
 from __future__ import annotations
@@ -16,10 +17,10 @@ import numpy as np
 
 from mjx_peg.config import EnvConfig
 from teleop.config import AutonomyConfig, SessionConfig
+from teleop.operators.participant import SimulatedParticipant, draw_participant
 from teleop.runtime import Autopilot, Session, SimulatedClock
 from teleop.study import results as results_lib
 from teleop.study.apparatus import DEFAULT_APPARATUS, ApparatusConfig, TrackedHand
-from teleop.study.operator_model import SimulatedParticipant, draw_participant
 from teleop.study.protocol import procedure_metrics, protocol_legs, run_protocol
 
 FEEDBACK_CHOICES = ("off", "on", "both")
@@ -170,8 +171,8 @@ def simulate_study(
 ) -> list[pathlib.Path]:
     """Runs N simulated participants through the protocol in every condition (headless, CPU).
 
-    Each participant's parameters are drawn from `operator_model.PARAMETERS` (seeded by `seed`
-    and the participant's number); the conditions of one participant share the trial starts
+    Each participant's parameters are drawn from `teleop.operators.participant.PARAMETERS` (seeded
+    by `seed` and the participant's number); the conditions of one participant share the trial starts
     (ring yaws, tool starts) and the participant's own seed, so they differ only by the condition.
     New participants get IDs not yet in the folder (sim01, sim02, ...), so nothing is overwritten.
     The participants' hands reach the runtime through `apparatus` (a depth camera and IMU
@@ -342,7 +343,7 @@ def simulate_participant(
         def extra(hand=hand, device=device):
             return {
                 "operator": {
-                    "model": "teleop.study.operator_model.SimulatedParticipant",
+                    "model": f"{SimulatedParticipant.__module__}.{SimulatedParticipant.__qualname__}",
                     "params": dataclasses.asdict(hand.params),
                     "feedback": hand.feedback,
                     "identification_s": {str(k): round(v, 4) for k, v in hand.identification_s.items()},

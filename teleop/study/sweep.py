@@ -36,9 +36,9 @@ import numpy as np
 
 from mjx_peg.dimensions import scene_dimensions
 from teleop.config import AutonomyConfig, MappingConfig
+from teleop.operators.participant import ParticipantParams
 from teleop.study import results as results_lib
 from teleop.study.apparatus import DEFAULT_APPARATUS
-from teleop.study.operator_model import ParticipantParams
 from teleop.study.protocol import protocol_legs
 from teleop.study.report import load_study, participant_rows, reduction_pct, study_correspondence, tracking_errors
 from teleop.study.results import Study

@@ -5,7 +5,9 @@ session hands it a read-only `SessionView` after every tick (`observe`), and it 
 controller samples (`latest`). Its brain is `mjx_peg.scripted`'s planner: it plans the
 instrument's moves (grasp the wall nearest the tip, lift, carry, place, release) and turns
 each planned instrument pose into a hand pose through the inverse of the mapping, from the
-poses it remembers at engagement, as a person moves the hand to move the tool.
+poses it remembers at engagement, as a person moves the hand to move the tool (the plans are
+followed by `teleop.operators.plan.PlanFollower`, which it shares with the study's simulated
+participant, `teleop.operators.participant`).
 
 Its behaviour in a semi-autonomous trial follows the paper: it keeps its hand still while the
 policy drives (AUTO); once the policy hands over (or if it takes longer than `patience_s`) it
@@ -18,7 +20,6 @@ plan's clock runs only while the session is in MANUAL, and the hand keeps still 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
 
@@ -29,22 +30,9 @@ from teleop import mapping as mapping_lib
 from teleop.autonomy import Mode
 from teleop.config import MappingConfig
 from teleop.devices.base import ControllerSample, Device
+from teleop.operators.plan import PlanFollower, planner_pose
 
 _MM = 1e-3
-
-
-def ring_lifted(geometry: planner.SceneGeometry, view) -> bool:
-    """The ring's lowest corner is above the peg tops (a view's ring pose, mm)."""
-    corners_z = view.ring_mm[2] * _MM + geometry.ring_corners @ view.ring_rotation[2]
-    return bool(np.min(corners_z) > geometry.peg_top)
-
-
-def hand_for_pose(mapping: MappingConfig, anchor, pose, jaw: float):
-    """The hand position (mm), orientation (wxyz, or None) and grip that command a planned tool
-    pose `(x, y, z, roll)` (m, rad) and jaw angle (rad) through the mapping engaged at `anchor`."""
-    tool = mapping_lib.ToolCommand(pose[:3] / _MM, [math.degrees(pose[3]), 0.0, 0.0], math.degrees(jaw))
-    position, quat = mapping_lib.inverse_target(mapping, anchor, tool)
-    return position, quat, mapping_lib.jaw_to_grip(mapping, tool.jaw_deg)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,13 +70,7 @@ class OperatorConfig:
             raise ValueError("max_grasp_attempts: must be at least 1")
 
 
-def _to_planner(command: mapping_lib.ToolCommand) -> tuple[np.ndarray, float]:
-    """A command as the planner's (pose (x, y, z m, roll rad), jaw rad); the wrist is taken as straight."""
-    pose = np.array([*(command.position_mm * _MM), math.radians(command.angles_deg[0])])
-    return pose, math.radians(command.jaw_deg)
-
-
-class ScriptedOperator(Device):
+class ScriptedOperator(PlanFollower, Device):
     """A simulated person holding the handheld controller.
 
     Args:
@@ -109,8 +91,12 @@ class ScriptedOperator(Device):
     ):
         mapping = mapping if mapping is not None else MappingConfig()
         config = config if config is not None else OperatorConfig()
-        self.geometry = geometry
-        self.mapping = mapping
+        super().__init__(
+            geometry,
+            mapping,
+            max_attempts=config.max_grasp_attempts,
+            reposition_after_lift=config.reposition_after_lift,
+        )
         self.config = config
         self.clock = clock
         self._position = np.array(config.hand_start_mm, float)
@@ -129,11 +115,7 @@ class ScriptedOperator(Device):
         self.phase = "wait"
         """"wait", "react", "nudge", "grasp", "reposition", "carry", "recarry", "release", "done"."""
         self._phase_start_s = t_s
-        self._anchor: mapping_lib.Anchor | None = None
-        self._trajectory: planner.Trajectory | None = None
-        self._plan_time = 0.0
-        self._attempts = 0
-        self._drop = 0.0
+        self._reset_plan()
         self._last_mode: Mode | None = None
         self._last_t = t_s
         self._clutch = False
@@ -162,7 +144,7 @@ class ScriptedOperator(Device):
             # The session has just recorded this hand pose and its command: so does the operator.
             self._anchor = mapping_lib.engage(self.mapping, self._position, self._quat, view.command)
             if self.phase in ("wait", "react", "nudge"):
-                self._start_grasp(view)
+                self._start_grasp(view, primary=True)
             elif self.phase == "reposition":
                 self._start_carry(view, "carry")
 
@@ -179,24 +161,24 @@ class ScriptedOperator(Device):
             self._nudge(view, dt)
         elif self.phase == "reposition":
             self._reposition(view, dt)
-        elif self.phase in ("grasp", "carry", "recarry", "release") and mode is Mode.MANUAL:
-            self._follow_plan(view, dt)
+        elif self.phase in self.PLAN_PHASES and mode is Mode.MANUAL:
+            self.follow_plan(view, dt)
 
     def _set_phase(self, phase: str, t_s: float) -> None:
         self.phase = phase
         self._phase_start_s = t_s
 
     def _plan(self, phase: str, waypoints, view) -> None:
-        self._trajectory = planner.Trajectory(*_to_planner(view.command), waypoints)
+        self._trajectory = planner.Trajectory(*planner_pose(view.command), waypoints)
         self._plan_time = 0.0
         self._set_phase(phase, view.t_s)
 
-    def _start_grasp(self, view) -> None:
+    def _start_grasp(self, view, primary: bool) -> None:  # every grasp aimed alike
         g, cfg = self.geometry, self.config.transfer
         ring_pos, ring_mat = view.ring_mm * _MM, view.ring_rotation
         midpoints, _ = planner.wall_grasp_points(g, ring_pos, ring_mat)
         wall = int(np.argmin(np.linalg.norm(midpoints[:, :2] - view.tip_mm[:2] * _MM, axis=-1)))
-        waypoints, self._drop = planner.plan_grasp(g, cfg, _to_planner(view.command), ring_pos, ring_mat, wall)
+        waypoints, self._drop = planner.plan_grasp(g, cfg, planner_pose(view.command), ring_pos, ring_mat, wall)
         self._attempts += 1
         self._plan("grasp", waypoints, view)
 
@@ -204,7 +186,7 @@ class ScriptedOperator(Device):
         offset = (view.ring_mm[:2] - view.tip_mm[:2]) * _MM
         destination = view.target_peg_mm * _MM
         waypoints = planner.plan_carry(
-            self.geometry, self.config.transfer, _to_planner(view.command), offset, destination, self._drop
+            self.geometry, self.config.transfer, planner_pose(view.command), offset, destination, self._drop
         )
         self._plan(phase, waypoints, view)
 
@@ -212,36 +194,9 @@ class ScriptedOperator(Device):
         offset = (view.ring_mm[:2] - view.tip_mm[:2]) * _MM
         destination = view.target_peg_mm * _MM
         waypoints = planner.plan_release(
-            self.geometry, self.config.transfer, _to_planner(view.command), offset, destination, self._drop
+            self.geometry, self.config.transfer, planner_pose(view.command), offset, destination, self._drop
         )
         self._plan("release", waypoints, view)
-
-    def _follow_plan(self, view, dt: float) -> None:
-        self._plan_time += dt
-        pose, jaw = self._trajectory(self._plan_time)
-        position, quat, self._grip = hand_for_pose(self.mapping, self._anchor, pose, jaw)
-        self._position = position
-        if quat is not None:
-            self._quat = quat
-        # Two ticks after the plan's end the command has arrived: take the next step.
-        if self._plan_time < self._trajectory.duration + 2.0 * dt:
-            return
-        if self.phase == "grasp":
-            if ring_lifted(self.geometry, view):
-                if self.config.reposition_after_lift:
-                    self._set_phase("reposition", view.t_s)
-                else:
-                    self._start_carry(view, "carry")
-            elif self._attempts < self.config.max_grasp_attempts:
-                self._start_grasp(view)
-            else:
-                self._set_phase("done", view.t_s)
-        elif self.phase == "carry":
-            self._start_carry(view, "recarry")  # a correction for how the ring hangs on arrival
-        elif self.phase == "recarry":
-            self._start_release(view)
-        elif self.phase == "release":
-            self._set_phase("done", view.t_s)
 
     def _nudge(self, view, dt: float) -> None:
         """A deliberate move of the hand towards the ring (in the world), to take over."""

@@ -5,7 +5,8 @@ and drives the same runtime (`teleop.runtime.Session`) through the same device i
 the hardware: it sees a read-only `SessionView` after every tick and answers with controller
 samples. Its brain plans the instrument's moves with `mjx_peg.scripted` (grasp the wall nearest
 the tip, lift, carry, place, release) and turns each planned instrument pose into a hand pose
-through the inverse of the mapping; what makes it a *participant* is the timing and the noise:
+through the inverse of the mapping (`teleop.operators.plan.PlanFollower`, shared with the
+scripted operator); what makes it a *participant* is the timing and the noise:
 
 - **Reaction time.** Before the first move of a leg, a choice reaction time from the
   Hick-Hyman law, RT = a + b log2(N + 1) over the N walls it may grasp (Hick 1952; Hyman 1953);
@@ -48,7 +49,7 @@ from teleop import mapping as mapping_lib
 from teleop.autonomy import Mode
 from teleop.config import MappingConfig
 from teleop.devices.base import ControllerSample, Device
-from teleop.devices.scripted import hand_for_pose, ring_lifted
+from teleop.operators.plan import PlanFollower, planner_pose
 
 _MM = 1e-3
 EFFECTIVE_WIDTH_FACTOR = 4.133
@@ -352,15 +353,10 @@ def retime(
     return out
 
 
-def _to_planner(command: mapping_lib.ToolCommand) -> tuple[np.ndarray, float]:
-    """A command as the planner's (pose (x, y, z m, roll rad), jaw rad); the wrist is taken as straight."""
-    return np.array([*(command.position_mm * _MM), math.radians(command.angles_deg[0])]), math.radians(command.jaw_deg)
-
-
 # ---------------------------------------------------------------------------------------
 # The participant
 # ---------------------------------------------------------------------------------------
-class SimulatedParticipant(Device):
+class SimulatedParticipant(PlanFollower, Device):
     """A simulated person holding the handheld controller (see the module's docstring).
 
     Args:
@@ -390,12 +386,11 @@ class SimulatedParticipant(Device):
         max_attempts: int = 3,
         widths: TaskWidths = TaskWidths(),
     ):
-        self.geometry = geometry
+        mapping = mapping if mapping is not None else MappingConfig()
+        super().__init__(geometry, mapping, max_attempts=max_attempts, give_up_phase="gave up", settle_s=0.5)
         self.params = params if params is not None else ParticipantParams()
-        self.mapping = mapping if mapping is not None else MappingConfig()
         self.feedback = bool(feedback)
         self.clock = clock
-        self.max_attempts = int(max_attempts)
         self.widths = widths
         self._rng = np.random.default_rng(seed)
         self.tremor = Tremor(self.params.tremor_hz, self.params.tremor_rms_mm, self._rng)
@@ -426,11 +421,7 @@ class SimulatedParticipant(Device):
     def _reset_trial(self, trial, t_s: float, view) -> None:
         self._trial = trial
         self._trial_start_s = t_s
-        self._anchor: mapping_lib.Anchor | None = None
-        self._trajectory: planner.Trajectory | None = None
-        self._plan_time = 0.0
-        self._attempts = 0
-        self._drop = 0.0
+        self._reset_plan()
         self._last_mode: Mode | None = None
         self._last_t = t_s
         self._start_roll = None if view is None else float(view.command.angles_deg[0])
@@ -490,8 +481,8 @@ class SimulatedParticipant(Device):
         elif self.phase == "perceive":
             if elapsed >= self._wait_s and mode is Mode.MANUAL and self._anchor is not None:
                 self._start_grasp(view, primary=True)
-        elif self.phase in ("grasp", "carry", "recarry", "release", "settle") and mode is Mode.MANUAL:
-            self._follow_plan(view, dt)
+        elif self.phase in self.PLAN_PHASES and mode is Mode.MANUAL:
+            self.follow_plan(view, dt)
 
     def _roll_mismatch(self, view) -> float:
         """How far the policy rolled the instrument while the hand kept still (degrees, in [0, 180])."""
@@ -540,7 +531,7 @@ class SimulatedParticipant(Device):
         if not primary:
             error *= 0.5
         aimed = ring_pos + np.array([*error * _MM, 0.0])
-        start = _to_planner(view.command)
+        start = planner_pose(view.command)
         waypoints, self._drop = planner.plan_grasp(g, self._transfer, start, aimed, ring_mat, wall)
         self._attempts += 1
         self._plan("grasp", waypoints, view, self.widths.precise_mm)
@@ -551,52 +542,20 @@ class SimulatedParticipant(Device):
         if phase == "recarry":
             sd *= 0.3  # the corrective submovement, visually guided
         destination = view.target_peg_mm * _MM + self._rng.normal(0.0, sd, size=2) * _MM
-        start = _to_planner(view.command)
+        start = planner_pose(view.command)
         waypoints = planner.plan_carry(self.geometry, self._transfer, start, offset, destination, self._drop)
         self._plan(phase, waypoints, view, self.widths.place_mm)
 
     def _start_release(self, view) -> None:
         offset = (view.ring_mm[:2] - view.tip_mm[:2]) * _MM
-        start = _to_planner(view.command)
+        start = planner_pose(view.command)
         destination = view.target_peg_mm * _MM
         waypoints = planner.plan_release(self.geometry, self._transfer, start, offset, destination, self._drop)
         self._plan("release", waypoints, view, self.widths.precise_mm)
 
     def _plan(self, phase: str, waypoints, view, width_mm: float) -> None:
-        start = _to_planner(view.command)
+        start = planner_pose(view.command)
         timed = retime(waypoints, start, self.params, width_mm, self._rng, self.widths, self.mapping.max_speed_mm_s)
         self._trajectory = planner.Trajectory(*start, timed)
         self._plan_time = 0.0
         self._set_phase(phase, view.t_s)
-
-    def _follow_plan(self, view, dt: float) -> None:
-        self._plan_time += dt
-        pose, jaw = self._trajectory(self._plan_time)
-        position, quat, self._grip = hand_for_pose(self.mapping, self._anchor, pose, jaw)
-        self._position = position
-        if quat is not None:
-            self._quat = quat
-        # Two ticks after the plan's end the command has arrived: take the next step.
-        if self._plan_time < self._trajectory.duration + 2.0 * dt:
-            return
-        if self.phase == "grasp":
-            if ring_lifted(self.geometry, view):
-                self._start_carry(view, "carry")
-            elif self._attempts < self.max_attempts:
-                self._start_grasp(view, primary=False)
-            else:
-                self._set_phase("gave up", view.t_s)
-        elif self.phase == "carry":
-            self._start_carry(view, "recarry")
-        elif self.phase == "recarry":
-            self._start_release(view)
-        elif self.phase == "release":
-            # The session ends the trial once the ring rests on the peg; give it a moment.
-            self._trajectory = planner.Trajectory(pose, jaw, [planner.Waypoint(pose, jaw, 0.5)])
-            self._plan_time = 0.0
-            self._set_phase("settle", view.t_s)
-        elif self.phase == "settle":
-            if self._attempts < self.max_attempts:  # the ring missed the peg: pick it up again
-                self._start_grasp(view, primary=False)
-            else:
-                self._set_phase("gave up", view.t_s)
