@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from teleop.devices.base import DeviceError, EndOfRecordingError
-from teleop.devices.handheld import Frame
+from teleop.devices.frames import Frame
 from teleop.devices.tracking import CameraIntrinsics
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v", ".mpg", ".mpeg")

@@ -17,7 +17,8 @@ from collections.abc import Callable
 import cv2
 
 from teleop.devices.base import DeviceError
-from teleop.devices.handheld import Frame, TrackedController
+from teleop.devices.frames import Frame
+from teleop.devices.handheld import TrackedController
 from teleop.devices.imu import SerialImu
 from teleop.devices.marker import MarkerConfig
 from teleop.devices.pedal import EvdevPedal
