@@ -17,9 +17,6 @@ def require(condition: bool, field: str, message: str) -> None:
         raise ValueError(f"{field}: {message}")
 
 
-_require = require
-
-
 def _is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
@@ -72,19 +69,19 @@ class RenderConfig:
 
     def __post_init__(self):
         check_field_types(self)
-        _require(self.frame_width > 0, "frame_width", "must be positive")
-        _require(self.frame_height > 0, "frame_height", "must be positive")
-        _require(len(self.roi) == 4, "roi", "must be (x, y, width, height)")
+        require(self.frame_width > 0, "frame_width", "must be positive")
+        require(self.frame_height > 0, "frame_height", "must be positive")
+        require(len(self.roi) == 4, "roi", "must be (x, y, width, height)")
         x, y, w, h = self.roi
-        _require(w > 0 and h > 0, "roi", "width and height must be positive")
-        _require(
+        require(w > 0 and h > 0, "roi", "width and height must be positive")
+        require(
             x >= 0 and y >= 0 and x + w <= self.frame_width and y + h <= self.frame_height,
             "roi",
             f"{self.roi} does not fit in the {self.frame_width}x{self.frame_height} frame",
         )
-        _require(self.image_size > 0, "image_size", "must be positive")
-        _require(self.supersample >= 1, "supersample", "must be at least 1")
-        _require(self.frame_stack >= 1, "frame_stack", "must be at least 1")
+        require(self.image_size > 0, "image_size", "must be positive")
+        require(self.supersample >= 1, "supersample", "must be at least 1")
+        require(self.frame_stack >= 1, "frame_stack", "must be at least 1")
 
 
 INSTRUMENTS = ("servo", "kinematic")
@@ -134,19 +131,19 @@ class EnvConfig:
 
     def __post_init__(self):
         check_field_types(self)
-        _require(self.layout in LAYOUTS, "layout", f"unknown layout {self.layout!r}; choose one of {sorted(LAYOUTS)}")
-        _require(len(self.start_positions) > 0, "start_positions", "must name at least one position")
+        require(self.layout in LAYOUTS, "layout", f"unknown layout {self.layout!r}; choose one of {sorted(LAYOUTS)}")
+        require(len(self.start_positions) > 0, "start_positions", "must name at least one position")
         num_pegs = len(LAYOUTS[self.layout]().pegs)
         if self.position_pegs is not None:
-            _require(len(self.position_pegs) > 0, "position_pegs", "must name at least one peg")
-            _require(
+            require(len(self.position_pegs) > 0, "position_pegs", "must name at least one peg")
+            require(
                 all(p in range(num_pegs) for p in self.position_pegs),
                 "position_pegs",
                 f"{self.position_pegs}: the {self.layout!r} layout's pegs are 0 to {num_pegs - 1}",
             )
-            _require(len(set(self.position_pegs)) == len(self.position_pegs), "position_pegs", "repeats a peg")
+            require(len(set(self.position_pegs)) == len(self.position_pegs), "position_pegs", "repeats a peg")
         num_positions = self.num_positions
-        _require(
+        require(
             all(p in range(1, num_positions + 1) for p in self.start_positions),
             "start_positions",
             f"{self.start_positions}: positions are 1 to {num_positions}"
@@ -154,19 +151,19 @@ class EnvConfig:
             else f"{self.start_positions}: positions are 1, 2 or 3",
         )
         for name in ("dx_mm", "dy_mm", "droll_deg"):
-            _require(getattr(self, name) > 0, name, "must be positive")
-        _require(self.d_threshold_mm >= 0, "d_threshold_mm", "must be non-negative")
-        _require(self.success_distance_mm > 0, "success_distance_mm", "must be positive")
-        _require(0 < self.success_angle_deg <= 90, "success_angle_deg", "must be in (0, 90]")
-        _require(self.max_steps >= 1, "max_steps", "must be at least 1")
-        _require(self.substeps >= 1, "substeps", "must be at least 1")
-        _require(self.instrument in INSTRUMENTS, "instrument", f"{self.instrument!r}: choose one of {INSTRUMENTS}")
-        _require(
+            require(getattr(self, name) > 0, name, "must be positive")
+        require(self.d_threshold_mm >= 0, "d_threshold_mm", "must be non-negative")
+        require(self.success_distance_mm > 0, "success_distance_mm", "must be positive")
+        require(0 < self.success_angle_deg <= 90, "success_angle_deg", "must be in (0, 90]")
+        require(self.max_steps >= 1, "max_steps", "must be at least 1")
+        require(self.substeps >= 1, "substeps", "must be at least 1")
+        require(self.instrument in INSTRUMENTS, "instrument", f"{self.instrument!r}: choose one of {INSTRUMENTS}")
+        require(
             not (self.contacts and self.instrument == "kinematic"),
             "instrument",
             '"kinematic" moves the tool through whatever it meets; contacts need "servo"',
         )
-        _require(isinstance(self.render, RenderConfig), "render", "must be a RenderConfig")
+        require(isinstance(self.render, RenderConfig), "render", "must be a RenderConfig")
 
     @property
     def num_positions(self) -> int:

@@ -114,7 +114,7 @@ class TrialConfig:
     """One ring transfer: where the ring and the instrument start, where the ring must go."""
 
     source_position: int | None = 1
-    """Position (the paper's numbering, 1-3) the ring starts on; None: it stays where it is."""
+    """Position (numbered from 1, the paper's 1-3) the ring starts on; None: it stays where it is."""
     target_position: int = 2
     """Position whose peg the ring must end on."""
     ring_yaw_deg: float | None = None
@@ -128,8 +128,11 @@ class TrialConfig:
 
     def __post_init__(self):
         check_field_types(self)
-        _require(self.source_position in (None, 1, 2, 3), "source_position", "must be 1, 2, 3 or None")
-        _require(self.target_position in (1, 2, 3), "target_position", "must be 1, 2 or 3")
+        # Positions are numbered from 1; how many there are is the task's (the session checks).
+        _require(
+            self.source_position is None or self.source_position >= 1, "source_position", "must be 1, 2, ... or None"
+        )
+        _require(self.target_position >= 1, "target_position", "must be 1, 2, ...")
         _require(self.source_position != self.target_position, "target_position", "must differ from the source")
         _require(self.tool_xy_mm is None or len(self.tool_xy_mm) == 2, "tool_xy_mm", "must be (x, y) or None")
         _require(self.time_limit_s > 0, "time_limit_s", "must be positive")

@@ -609,8 +609,10 @@ class Session:
         """Places the ring (unless `source_position` is None) and the instrument for `trial`
         without starting it: a window shows the start while the person gets ready."""
         trial = trial if trial is not None else TrialConfig()
-        if trial.target_position not in self._pegs_mm:
-            raise ValueError(f"target_position: the layout has no position {trial.target_position}")
+        for field in ("source_position", "target_position"):
+            position = getattr(trial, field)
+            if position is not None and position not in self._pegs_mm:
+                raise ValueError(f"{field}: the task has positions 1 to {len(self._pegs_mm)}, not {position}")
         rng = self._rng
         if trial.source_position is not None:
             yaw = rng.uniform(0.0, 360.0) if trial.ring_yaw_deg is None else trial.ring_yaw_deg
