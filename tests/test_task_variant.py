@@ -13,7 +13,6 @@ from mjx_peg import scene as scene_lib
 from mjx_peg.dimensions import LAYOUTS
 from mjx_peg.geometry import SceneGeometry
 from mjx_peg.mujoco_env import MujocoPegTransferEnv
-from teleop.autonomy import Mode
 from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
 from teleop.operators.scripted import ScriptedOperator
 from teleop.runtime import Session, SimulatedClock
@@ -79,7 +78,6 @@ def test_the_runtime_transfers_the_ring_between_the_variants_positions():
         session.stage_trial(TrialConfig(source_position=1, target_position=5))
     result, _ = session.run_trial(TrialConfig(source_position=4, target_position=1, ring_yaw_deg=10.0))
     assert result.success, result
-    assert session.mode is Mode.MANUAL or session.mode is not None
     ring_xy = session.data.xpos[session.geometry.ring_body][:2] * 1e3
     assert np.linalg.norm(ring_xy - FLS_PEGS_MM[PEGS[0]]) < 3.0
     session.close()
