@@ -34,6 +34,7 @@ import numpy as np
 
 from teleop.config import AutonomyConfig
 from teleop.devices.base import ControllerSample
+from teleop.rotations import quat_angle_deg
 
 
 class Mode(enum.StrEnum):
@@ -105,10 +106,6 @@ def initial_state(config: AutonomyConfig) -> AutonomyState:
     """The state at the start of a trial."""
     mode = _START_MODES[config.start_mode]
     return AutonomyState(mode=mode, hold_reason="start" if mode is Mode.HOLD else None)
-
-
-def _quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    return math.degrees(2.0 * math.acos(min(1.0, abs(float(np.dot(a, b))))))
 
 
 def _blend_quat(filtered: np.ndarray, sample: np.ndarray, alpha: float) -> np.ndarray:
@@ -205,7 +202,7 @@ def update(
     override_mm = float(np.linalg.norm(state.filtered_position_mm - state.reference_position_mm))
     raw_mm = float(np.linalg.norm(position - state.reference_position_mm))
     if state.filtered_quat is not None and state.reference_quat is not None:
-        override_deg = _quat_angle_deg(state.filtered_quat, state.reference_quat)
+        override_deg = quat_angle_deg(state.filtered_quat, state.reference_quat)
     else:
         override_deg = 0.0
     state = dataclasses.replace(state, override_mm=override_mm, override_deg=override_deg, raw_override_mm=raw_mm)

@@ -27,7 +27,7 @@ import numpy as np
 
 from mjx_peg.usage import ArgumentParser
 from teleop.devices.base import Device, DeviceError
-from teleop.filters import quat_from_matrix, quat_multiply
+from teleop.rotations import quat_from_matrix, quat_multiply
 
 FORMAT = "mjx-peg camera-to-scene"
 VERSION = 1

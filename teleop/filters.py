@@ -6,8 +6,8 @@ little (no lag). The quaternion variant filters on the tangent space of the curr
 so its output stays a unit quaternion on one hemisphere. The constant-velocity Kalman filter
 is the alternative for positions when a noise model is known.
 
-Quaternions are (w, x, y, z) throughout, as in `teleop.devices.base.ControllerSample`; the
-small helpers for them live here too. All filters are plain Python objects fed one sample at
+Quaternions are (w, x, y, z) throughout, as in `teleop.devices.base.ControllerSample`
+(their maths: `teleop.rotations`). All filters are plain Python objects fed one sample at
 a time with its timestamp; none keeps a clock of its own.
 """
 
@@ -17,87 +17,7 @@ import math
 
 import numpy as np
 
-# --- Quaternions (w, x, y, z) -------------------------------------------------------------
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The Hamilton product `a ⊗ b` of two (4,) wxyz quaternions (rotation b, then a)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    """The conjugate (the inverse, for a unit quaternion) of a (4,) wxyz quaternion."""
-    return np.array([q[0], -q[1], -q[2], -q[3]])
-
-
-def quat_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
-    """The unit quaternion of a rotation vector (axis times angle, rad)."""
-    rotvec = np.asarray(rotvec, dtype=np.float64)
-    angle = float(np.linalg.norm(rotvec))
-    if angle < 1e-12:
-        return np.array([1.0, *(0.5 * rotvec)]) / math.sqrt(1.0 + 0.25 * angle**2)
-    return np.array([math.cos(0.5 * angle), *(math.sin(0.5 * angle) / angle * rotvec)])
-
-
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """The rotation vector (rad) of a unit quaternion, taking the shorter way (angle <= pi)."""
-    q = np.asarray(q, dtype=np.float64)
-    if q[0] < 0:
-        q = -q
-    vector_norm = float(np.linalg.norm(q[1:]))
-    if vector_norm < 1e-12:
-        return 2.0 * q[1:]
-    angle = 2.0 * math.atan2(vector_norm, q[0])
-    return angle / vector_norm * q[1:]
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """The (3, 3) rotation matrix of a wxyz quaternion (normalised first)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def quat_from_matrix(rotation: np.ndarray) -> np.ndarray:
-    """The unit wxyz quaternion (w >= 0) of a (3, 3) rotation matrix."""
-    m = np.asarray(rotation, dtype=np.float64)
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    # Shepperd's method: divide by the largest of the four candidate components.
-    if trace > max(m[0, 0], m[1, 1], m[2, 2]):
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
-    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
-    elif m[1, 1] >= m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
-
-
-def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """The angle (degrees) of the rotation between two unit quaternions, sign-blind."""
-    dot = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
-    return math.degrees(2.0 * math.acos(min(1.0, dot)))
-
+from teleop.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_to_rotvec
 
 # --- One Euro filter ----------------------------------------------------------------------
 

@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from teleop.config import MappingConfig
+from teleop.rotations import quat_from_matrix, quat_to_matrix
 
 
 # ---------------------------------------------------------------------------------------
@@ -104,45 +105,6 @@ def tool_angles(rotation: np.ndarray, near_roll_deg: float = 0.0) -> np.ndarray:
     return np.array([roll_deg, math.degrees(pitch), math.degrees(yaw)])
 
 
-def quat_to_mat(wxyz) -> np.ndarray:
-    """(3, 3) rotation of a quaternion (w, x, y, z); it need not be normalised."""
-    w, x, y, z = np.asarray(wxyz, float) / np.linalg.norm(wxyz)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def mat_to_quat(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix."""
-    r = np.asarray(rotation, float)
-    trace = np.trace(r)
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
-
-
-def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """Angle (degrees) of the rotation that takes rotation matrix `a` to `b`."""
-    cos = 0.5 * (np.trace(np.asarray(a).T @ np.asarray(b)) - 1.0)
-    return math.degrees(math.acos(max(-1.0, min(1.0, cos))))
-
-
 # ---------------------------------------------------------------------------------------
 # Limits
 # ---------------------------------------------------------------------------------------
@@ -215,9 +177,9 @@ def rate_limit(config: MappingConfig, previous: ToolCommand, target: ToolCommand
 # ---------------------------------------------------------------------------------------
 def controller_in_world(config: MappingConfig, position_mm, orientation_wxyz) -> tuple[np.ndarray, np.ndarray | None]:
     """The controller's position (mm) and rotation (or None) in the world frame."""
-    frame = quat_to_mat(config.controller_to_world_wxyz)
+    frame = quat_to_matrix(config.controller_to_world_wxyz)
     position = frame @ np.asarray(position_mm, float)
-    rotation = None if orientation_wxyz is None else frame @ quat_to_mat(orientation_wxyz)
+    rotation = None if orientation_wxyz is None else frame @ quat_to_matrix(orientation_wxyz)
     return position, rotation
 
 
@@ -227,9 +189,9 @@ def world_to_controller(config: MappingConfig, position_mm, rotation=None) -> tu
     Returns:
         (position_mm, orientation_wxyz or None).
     """
-    frame = quat_to_mat(config.controller_to_world_wxyz)
+    frame = quat_to_matrix(config.controller_to_world_wxyz)
     position = frame.T @ np.asarray(position_mm, float)
-    return position, None if rotation is None else mat_to_quat(frame.T @ np.asarray(rotation, float))
+    return position, None if rotation is None else quat_from_matrix(frame.T @ np.asarray(rotation, float))
 
 
 def grip_to_jaw(config: MappingConfig, grip: float) -> float:

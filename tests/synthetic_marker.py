@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from teleop.devices.tracking import CameraIntrinsics
-from teleop.filters import quat_from_matrix
+from teleop.rotations import quat_from_matrix
 
 FPS = 30.0
 INTRINSICS = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5, distortion_model="none")

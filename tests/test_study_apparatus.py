@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teleop.devices.base import ControllerSample, Device
-from teleop.filters import quat_from_rotvec, quat_to_rotvec
+from teleop.rotations import quat_from_rotvec, quat_to_rotvec
 from teleop.session_log import controller_travel_mm
 from teleop.study.apparatus import ApparatusConfig, HandHistory, TrackedHand
 

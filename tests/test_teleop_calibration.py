@@ -16,7 +16,7 @@ from teleop.calibration import (
     save_point_pairs,
 )
 from teleop.devices.base import ControllerSample, Device
-from teleop.filters import quat_angle_deg, quat_from_rotvec, quat_to_matrix
+from teleop.rotations import quat_angle_deg, quat_from_rotvec, quat_to_matrix
 
 ROTATION = quat_to_matrix(quat_from_rotvec([0.4, -2.1, 0.7]))
 TRANSLATION = np.array([120.0, -35.0, 480.0])

@@ -31,7 +31,7 @@ from teleop.devices.tracking import (
     project_points,
 )
 from teleop.devices.webcam import VideoCaptureCamera, WebcamController
-from teleop.filters import (
+from teleop.rotations import (
     quat_angle_deg,
     quat_conjugate,
     quat_from_matrix,

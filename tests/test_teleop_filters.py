@@ -3,10 +3,8 @@
 import numpy as np
 import pytest
 
-from teleop.filters import (
-    ConstantVelocityKalman,
-    OneEuroFilter,
-    QuaternionOneEuroFilter,
+from teleop.filters import ConstantVelocityKalman, OneEuroFilter, QuaternionOneEuroFilter
+from teleop.rotations import (
     quat_angle_deg,
     quat_conjugate,
     quat_from_matrix,

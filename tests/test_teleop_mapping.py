@@ -16,12 +16,12 @@ from teleop.mapping import (
     jaw_to_grip,
     limits_for,
     mapped_target,
-    mat_to_quat,
-    quat_to_mat,
     rate_limit,
     tool_angles,
     tool_rotation,
 )
+from teleop.rotations import quat_from_matrix as mat_to_quat
+from teleop.rotations import quat_to_matrix as quat_to_mat
 
 WORKSPACE = (-34.0, -30.0, 58.0, 30.0)
 ANGLES = ((-120.0, 120.0), (-60.0, 60.0), (-60.0, 60.0))

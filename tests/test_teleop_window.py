@@ -205,7 +205,7 @@ def grasp_plan(program: Program) -> dict:
     """Where the keys must take the tip: the scripted planner's grasp of the wall nearest the tip."""
     from mjx_peg import scene as scene_lib
     from mjx_peg import scripted
-    from teleop.mapping import quat_to_mat
+    from teleop.rotations import quat_to_matrix as quat_to_mat
 
     geometry = scripted.SceneGeometry.from_model(scene_lib.load_scene(scene_lib.asset_path("paper")))
     config = scripted.TransferConfig()

@@ -46,7 +46,8 @@ from teleop.devices.tracking import (
     DepthMarkerTracker,
     MarkerObservation,
 )
-from teleop.filters import OneEuroFilter, QuaternionOneEuroFilter, quat_multiply
+from teleop.filters import OneEuroFilter, QuaternionOneEuroFilter
+from teleop.rotations import quat_multiply
 
 logger = logging.getLogger(__name__)
 

@@ -34,7 +34,7 @@ from collections.abc import Callable
 import numpy as np
 
 from teleop.devices.base import DeviceError
-from teleop.filters import quat_multiply
+from teleop.rotations import quat_multiply
 
 logger = logging.getLogger(__name__)
 

@@ -34,7 +34,7 @@ from collections.abc import Callable
 import numpy as np
 
 from teleop.devices.base import ControllerSample, Device
-from teleop.filters import quat_from_rotvec, quat_multiply
+from teleop.rotations import quat_from_rotvec, quat_multiply
 
 # GLFW's key codes (what `mujoco.viewer`'s key_callback receives) for the keys with names.
 KEY_CODES = {

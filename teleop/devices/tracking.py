@@ -29,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from teleop.filters import quat_from_matrix
+from teleop.rotations import quat_from_matrix
 
 DISTORTION_MODELS = ("none", "brown_conrady", "inverse_brown_conrady")
 

@@ -32,8 +32,8 @@ from mjx_peg.config import check_field_types
 from teleop.devices.base import ControllerSample, Device
 from teleop.devices.handheld import POSITION_FILTER
 from teleop.devices.imu import OrientationEstimator, RawImuRecord
-from teleop.filters import (
-    OneEuroFilter,
+from teleop.filters import OneEuroFilter
+from teleop.rotations import (
     quat_conjugate,
     quat_from_rotvec,
     quat_multiply,

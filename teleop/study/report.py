@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from teleop import mapping as mapping_lib
+from teleop import rotations
 from teleop.config import MappingConfig
 from teleop.session_log import read_log, trial_metrics
 from teleop.study.phases import PHASES, PhaseSplit, procedure_phases
@@ -471,7 +471,7 @@ def correspondence(records: Sequence[dict], trial: int | None = None) -> Corresp
     `tool0 + scale R (p - p0)` (R: controller to world). The same anchors are rebuilt here.
     """
     mapping = mapping_from_log(records)
-    frame = mapping_lib.quat_to_mat(mapping.controller_to_world_wxyz)  # what controller_in_world applies
+    frame = rotations.quat_to_matrix(mapping.controller_to_world_wxyz)  # what controller_in_world applies
     ts, mapped, gripper, command = [], [], [], []
     segments = 0
     previous_tool = None
