@@ -13,6 +13,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
+MM = 1e-3
+"""Metres per millimetre: the dimensions (mm) times MM are MJCF's metres."""
+
 Point2 = tuple[float, float]
 Rect = tuple[float, float, float, float]  # (x_min, y_min, x_max, y_max)
 

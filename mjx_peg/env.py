@@ -19,11 +19,9 @@ from mujoco import mjx
 
 from mjx_peg import scene as scene_lib
 from mjx_peg.config import EnvConfig
-from mjx_peg.dimensions import scene_dimensions
+from mjx_peg.dimensions import MM, scene_dimensions
 from mjx_peg.renderer import Renderer, geom_poses
 from mjx_peg.task import NUM_ACTIONS, PegTask, grasp_offset
-
-_MM = 1e-3
 
 
 @struct.dataclass
@@ -151,7 +149,7 @@ class PegTransferEnv:
         data = mujoco.MjData(m)
         (x0, y0, x1, y1) = self.layout.workspace
         roll_lo, roll_hi = g.roll_range
-        xs, ys = np.linspace(x0 - 1, x1 + 1, 9) * _MM, np.linspace(y0 - 1, y1 + 1, 9) * _MM
+        xs, ys = np.linspace(x0 - 1, x1 + 1, 9) * MM, np.linspace(y0 - 1, y1 + 1, 9) * MM
         rolls = np.linspace(roll_lo, roll_hi, 13)
         tools = np.array(np.meshgrid(xs, ys, rolls, indexing="ij")).reshape(3, -1).T
         yaws = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)

@@ -14,7 +14,7 @@ import pathlib
 import mujoco
 import numpy as np
 
-from mjx_peg.dimensions import SceneDimensions, scene_dimensions
+from mjx_peg.dimensions import MM, SceneDimensions, scene_dimensions
 
 ASSETS_DIR = pathlib.Path(__file__).parent / "assets"
 
@@ -29,10 +29,8 @@ ACTUATORS = (*TOOL_JOINTS, *JAW_JOINTS)
 # Contact bits: static world geoms touch the ring, the ring touches the tool.
 _STATIC, _RING, _TOOL = 1, 2, 4
 
-_MM = 1e-3
 
-
-def _v(*values: float, scale: float = _MM) -> str:
+def _v(*values: float, scale: float = MM) -> str:
     return " ".join(f"{scale * v:.6g}" for v in values)
 
 

@@ -33,9 +33,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from mjx_peg.dimensions import MM
 from mjx_peg.geometry import SceneGeometry
-
-_MM = 1e-3
 
 
 # --------------------------------------------------------------------------------------
@@ -142,7 +141,7 @@ def move_duration(config: TransferConfig, start: tuple[np.ndarray, float], pose:
     """Seconds for a move from `start` (pose, jaw) to (`pose`, `jaw`) at the config's speeds."""
     delta = np.asarray(pose, float) - np.asarray(start[0], float)
     horizontal, vertical = np.linalg.norm(delta[:2]), abs(delta[2])
-    translation = horizontal / (config.speed_mm_s * _MM) + vertical / (config.vertical_speed_mm_s * _MM)
+    translation = horizontal / (config.speed_mm_s * MM) + vertical / (config.vertical_speed_mm_s * MM)
     roll = abs(delta[3]) / math.radians(config.roll_speed_deg_s)
     jaws = abs(jaw - float(start[1])) / math.radians(config.jaw_speed_deg_s)
     return max(config.min_move_s, translation, roll, jaws)
@@ -265,13 +264,13 @@ def plan_grasp(
     midpoints, normals = wall_grasp_points(geometry, ring_pos, ring_mat)
     normal = normals[wall]
     along = np.array([-normal[1], normal[0]])
-    grasp_xy = midpoints[wall, :2] + along_mm * _MM * along
+    grasp_xy = midpoints[wall, :2] + along_mm * MM * along
     roll = roll_for_normal(normal, float(start[0][3]), geometry.roll_range)
     wall_top = midpoints[wall, 2] + 0.5 * geometry.wall_height
-    above_z = wall_top + config.approach_height_mm * _MM + geometry.jaw_reach
-    grasp_z = wall_top - config.grasp_depth_mm * _MM + geometry.jaw_reach
+    above_z = wall_top + config.approach_height_mm * MM + geometry.jaw_reach
+    grasp_z = wall_top - config.grasp_depth_mm * MM + geometry.jaw_reach
     drop = grasp_z - (wall_top - geometry.wall_height)
-    carry_z = geometry.peg_top + config.lift_clearance_mm * _MM + drop
+    carry_z = geometry.peg_top + config.lift_clearance_mm * MM + drop
     start_pose = np.asarray(start[0], float)
     safe_z = max(above_z, float(start_pose[2]))  # never descend while travelling
     open_, close = math.radians(config.jaw_open_deg), math.radians(config.jaw_close_deg)
@@ -306,7 +305,7 @@ def plan_carry(
     """
     start_pose = np.asarray(start[0], float)
     tip_xy = np.asarray(destination_xy, float) - ring_offset_xy
-    carry_z = max(float(start_pose[2]), geometry.peg_top + config.lift_clearance_mm * _MM + drop)
+    carry_z = max(float(start_pose[2]), geometry.peg_top + config.lift_clearance_mm * MM + drop)
     return _path(config, start, [(np.array([*tip_xy, carry_z, start_pose[3]]), start[1], config.dwell_s)])
 
 
@@ -324,8 +323,8 @@ def plan_release(
     """
     start_pose = np.asarray(start[0], float)
     tip_xy = np.asarray(destination_xy, float) - ring_offset_xy
-    release_z = geometry.board_top + config.release_height_mm * _MM + drop
-    retract_z = max(config.retract_height_mm * _MM, float(start_pose[2]))
+    release_z = geometry.board_top + config.release_height_mm * MM + drop
+    retract_z = max(config.retract_height_mm * MM, float(start_pose[2]))
     roll, close, open_ = start_pose[3], start[1], math.radians(config.jaw_open_deg)
     targets = [
         (np.array([*tip_xy, release_z, roll]), close, config.dwell_s),

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from mjx_peg.config import EnvConfig
-from mjx_peg.dimensions import RingDimensions, scene_dimensions
+from mjx_peg.dimensions import MM, RingDimensions, scene_dimensions
 from mjx_peg.geometry import SceneGeometry
 
 D_THRESHOLD_MM = 10.0
@@ -112,9 +112,6 @@ def grasp_offset(tip_xy_mm, jaw_axis_xy, ring_xy_mm, ring_rot_xy, side_midpoints
     return tip_xy_mm - midpoints[side], jnp.degrees(signed), side
 
 
-_MM = 1e-3
-
-
 def _array_module(*values):
     """jax.numpy if any value is a JAX array or tracer, else numpy (exact float64 arithmetic)."""
     return jnp if any(isinstance(v, jax.Array | jax.core.Tracer) for v in values) else np
@@ -175,15 +172,15 @@ class PegTask:
             config=config,
             geometry=geometry,
             actions=actions,
-            action_steps=actions * np.array([_MM, _MM, np.pi / 180.0], dtype=np.float32),
-            setpoint_low=np.array([x0 * _MM, y0 * _MM, roll_lo], dtype=np.float32),
-            setpoint_high=np.array([x1 * _MM, y1 * _MM, roll_hi], dtype=np.float32),
+            action_steps=actions * np.array([MM, MM, np.pi / 180.0], dtype=np.float32),
+            setpoint_low=np.array([x0 * MM, y0 * MM, roll_lo], dtype=np.float32),
+            setpoint_high=np.array([x1 * MM, y1 * MM, roll_hi], dtype=np.float32),
             tip_height_mm=layout.tip_height,
             jaw_open_deg=dims.instrument.jaw_open_deg,
             ring_z=geometry.board_top + 0.5 * geometry.wall_height,
             positions_xy=np.array([model.geom(f"peg_{index}").pos[:2] for index in pegs]),
             start_region=layout.region_a,
-            side_midpoints_mm=(geometry.wall_midpoints[:, :2] / _MM).astype(np.float32),
+            side_midpoints_mm=(geometry.wall_midpoints[:, :2] / MM).astype(np.float32),
             side_normals=(normals / np.linalg.norm(normals, axis=-1, keepdims=True)).astype(np.float32),
             qpos0=np.asarray(model.qpos0).copy(),
             num_actuators=int(model.nu),
@@ -192,7 +189,7 @@ class PegTask:
     @property
     def tip_height(self) -> float:
         """The fixed tip height in metres."""
-        return self.tip_height_mm * _MM
+        return self.tip_height_mm * MM
 
     @property
     def jaw_open(self) -> float:
@@ -221,7 +218,7 @@ class PegTask:
         ring_xy = jnp.asarray(self.positions_xy, jnp.float32)[position - 1]
         yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2.0 * jnp.pi)
         x0, y0, x1, y1 = self.start_region
-        tip_xy = jax.random.uniform(k_tip, (2,), minval=jnp.array([x0, y0]) * _MM, maxval=jnp.array([x1, y1]) * _MM)
+        tip_xy = jax.random.uniform(k_tip, (2,), minval=jnp.array([x0, y0]) * MM, maxval=jnp.array([x1, y1]) * MM)
         roll = jax.random.uniform(k_roll, (), minval=-jnp.pi / 2, maxval=jnp.pi / 2)
         g = self.geometry
         qpos = jnp.asarray(self.qpos0, dtype=jnp.float32)
@@ -264,9 +261,9 @@ class PegTask:
         site_xmat = jnp.reshape(site_xmat, (3, 3))
         ring_xmat = jnp.reshape(ring_xmat, (3, 3))
         return (
-            jnp.asarray(site_xpos)[:2] / _MM,
+            jnp.asarray(site_xpos)[:2] / MM,
             site_xmat[:2, 0],
-            jnp.asarray(ring_xpos)[:2] / _MM,
+            jnp.asarray(ring_xpos)[:2] / MM,
             ring_xmat[:2, :2],
             jnp.asarray(self.side_midpoints_mm),
             jnp.asarray(self.side_normals),

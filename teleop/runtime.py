@@ -52,7 +52,7 @@ import numpy as np
 from mjx_peg import scene as scene_lib
 from mjx_peg import scripted
 from mjx_peg.config import EnvConfig
-from mjx_peg.dimensions import scene_dimensions
+from mjx_peg.dimensions import MM, scene_dimensions
 from mjx_peg.renderer import Renderer
 from mjx_peg.task import PegTask
 from teleop import autonomy as autonomy_lib
@@ -63,8 +63,7 @@ from teleop.devices.base import ControllerSample, Device
 from teleop.mapping import ToolCommand
 from teleop.session_log import LOG_FORMAT, SessionLog, controller_travel_mm
 
-_MM = 1e-3
-_SETPOINT_SI = np.array([_MM, _MM, math.pi / 180.0])
+_SETPOINT_SI = np.array([MM, MM, math.pi / 180.0])
 """(x mm, y mm, roll deg) -> (x m, y m, roll rad): the runtime's setpoint units to the task's."""
 
 
@@ -425,8 +424,8 @@ class Session:
         jaw_deg = np.degrees(m.jnt_range[m.joint(scene_lib.JAW_JOINTS[0]).id])
         self.limits = mapping_lib.limits_for(config.mapping, self.layout.workspace, joint_deg, jaw_deg)
         wrist = m.body("wrist")
-        self._wrist_height_mm = float(wrist.pos[2]) / _MM
-        if abs(m.site(scene_lib.TIP_SITE).pos[2] / _MM + self._wrist_height_mm) > 1e-6:
+        self._wrist_height_mm = float(wrist.pos[2]) / MM
+        if abs(m.site(scene_lib.TIP_SITE).pos[2] / MM + self._wrist_height_mm) > 1e-6:
             raise ValueError("scene: the tip site must sit below the wrist pivot by the wrist's height")
         x0, y0, x1, y1 = self.layout.workspace
         self.tool_region_mm = config.tool_region_mm if config.tool_region_mm is not None else self.layout.region_a
@@ -434,7 +433,7 @@ class Session:
         rx0, ry0, rx1, ry1 = self.tool_region_mm
         if not (x0 <= rx0 and rx1 <= x1 and y0 <= ry0 and ry1 <= y1):
             raise ValueError(f"tool_region_mm: {self.tool_region_mm} is outside the workspace {self.layout.workspace}")
-        self._pegs_mm = {p: xy / _MM for p, xy in enumerate(self.task.positions_xy, start=1)}
+        self._pegs_mm = {p: xy / MM for p, xy in enumerate(self.task.positions_xy, start=1)}
         instrument = m.body("instrument").id
         self._tool_geoms = {g for g in range(m.ngeom) if m.body_rootid[m.geom_bodyid[g]] == instrument}
         self._ring_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self.geometry.ring_body}
@@ -518,13 +517,13 @@ class Session:
         h = self._wrist_height_mm
         slides_mm = command.position_mm - h * (np.array([0.0, 0.0, 1.0]) - rotation[:, 2])
         jaw = math.radians(command.jaw_deg)
-        return np.array([*(slides_mm * _MM), *np.radians(command.angles_deg), jaw, jaw])
+        return np.array([*(slides_mm * MM), *np.radians(command.angles_deg), jaw, jaw])
 
     def command_from_actuators(self, ctrl: np.ndarray) -> ToolCommand:
         """The command whose actuator setpoints are `ctrl` (8 values in `actuator_targets`' order)."""
         angles = np.degrees(ctrl[3:6])
         rotation = mapping_lib.tool_rotation(angles)
-        slides_mm = np.asarray(ctrl[:3]) / _MM
+        slides_mm = np.asarray(ctrl[:3]) / MM
         tip = slides_mm + self._wrist_height_mm * (np.array([0.0, 0.0, 1.0]) - rotation[:, 2])
         return ToolCommand(tip, angles, math.degrees(0.5 * (ctrl[6] + ctrl[7])))
 
@@ -616,7 +615,7 @@ class Session:
         rng = self._rng
         if trial.source_position is not None:
             yaw = rng.uniform(0.0, 360.0) if trial.ring_yaw_deg is None else trial.ring_yaw_deg
-            scripted.place_ring(self.model, self.data, self.peg_mm(trial.source_position) * _MM, math.radians(yaw))
+            scripted.place_ring(self.model, self.data, self.peg_mm(trial.source_position) * MM, math.radians(yaw))
         if trial.tool_xy_mm is None:
             x0, y0, x1, y1 = self.tool_region_mm
             tool_xy = rng.uniform([x0, y0], [x1, y1])
@@ -624,7 +623,7 @@ class Session:
             tool_xy = np.asarray(trial.tool_xy_mm, float)
         roll = rng.uniform(-90.0, 90.0) if trial.tool_roll_deg is None else trial.tool_roll_deg
         start = self._coarse_command(*tool_xy, roll)
-        scripted.place_tool(self.model, self.data, start.position_mm * _MM, math.radians(roll), self.task.jaw_open)
+        scripted.place_tool(self.model, self.data, start.position_mm * MM, math.radians(roll), self.task.jaw_open)
         self._apply(start)
         mujoco.mj_forward(self.model, self.data)
         self._staged = (trial, start)
@@ -669,7 +668,7 @@ class Session:
                 "target": trial.target_position,
                 "mode": self.trial_mode,
                 "tool": start.as_dict(),
-                "ring_mm": (self.data.xpos[self.geometry.ring_body] / _MM).round(4).tolist(),
+                "ring_mm": (self.data.xpos[self.geometry.ring_body] / MM).round(4).tolist(),
                 "ring_wxyz": self.data.xquat[self.geometry.ring_body].round(7).tolist(),
             }
         )
@@ -706,7 +705,7 @@ class Session:
 
     def ring_released_on_target(self) -> bool:
         """The ring sits on the target peg and touches nothing of the instrument."""
-        if not scripted.ring_on_peg(self.model, self.data, self._target_mm * _MM, self.geometry):
+        if not scripted.ring_on_peg(self.model, self.data, self._target_mm * MM, self.geometry):
             return False
         for contact in self.data.contact[: self.data.ncon]:
             pair = {int(contact.geom1), int(contact.geom2)}
@@ -834,9 +833,9 @@ class Session:
             mode=info.mode,
             hold_reason=info.hold_reason,
             command=self._command,
-            tip_mm=self.data.site_xpos[g.tip_site] / _MM,
+            tip_mm=self.data.site_xpos[g.tip_site] / MM,
             tip_rotation=self.data.site_xmat[g.tip_site].reshape(3, 3).copy(),
-            ring_mm=self.data.xpos[g.ring_body] / _MM,
+            ring_mm=self.data.xpos[g.ring_body] / MM,
             ring_rotation=self.data.xmat[g.ring_body].reshape(3, 3).copy(),
             target_peg_mm=self._target_mm.copy(),
             d_mm=info.d_mm,
@@ -858,8 +857,8 @@ class Session:
             "controller": _jsonable_sample(sample),
             "age_s": None if sample is None else round(now - sample.timestamp_s, 6),
             "tool": self._command.as_dict(),
-            "tip_mm": (self.data.site_xpos[g.tip_site] / _MM).round(4).tolist(),
-            "ring_mm": (self.data.xpos[g.ring_body] / _MM).round(4).tolist(),
+            "tip_mm": (self.data.site_xpos[g.tip_site] / MM).round(4).tolist(),
+            "ring_mm": (self.data.xpos[g.ring_body] / MM).round(4).tolist(),
             "d_mm": round(info.d_mm, 4),
             "angle_deg": round(info.angle_deg, 4),
             "action": info.action,

@@ -17,7 +17,8 @@ import cv2
 import mujoco
 import numpy as np
 
-_MM = 1e-3
+from mjx_peg.dimensions import MM
+
 _MODE_COLOURS = {"AUTO": (60, 200, 60), "MANUAL": (40, 140, 255), "HOLD": (40, 40, 230), "CLUTCH": (0, 200, 230)}
 
 
@@ -54,7 +55,7 @@ def add_markers(scene: mujoco.MjvScene, session) -> None:
             scene,
             mujoco.mjtGeom.mjGEOM_CYLINDER,
             [0.009, 0.0005, 0.0],
-            [target[0] * _MM, target[1] * _MM, g.board_top + 0.0006],
+            [target[0] * MM, target[1] * MM, g.board_top + 0.0006],
             [0.1, 0.9, 1.0, 0.5],
         )
     ring_pos = session.data.xpos[g.ring_body]

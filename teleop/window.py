@@ -36,11 +36,11 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
+from mjx_peg.dimensions import MM
 from teleop.autonomy import Mode
 from teleop.runtime import RealTimePacer, Session, TrialResult
 from teleop.video import add_markers
 
-_MM = 1e-3
 _KEY_ESCAPE, _KEY_ENTER, _KEY_KP_ENTER, _KEY_H, _KEY_F1 = 256, 257, 335, 72, 290
 _CHAR_PX, _ROW_PX, _LINE_PX = 7, 32, 23  # the normal font at 100%: ~6.3 px a character; a band's, a line's height
 MODE_COLOURS = {
@@ -444,7 +444,7 @@ class SessionWindow:
         rows = []
         if info is not None and not session.trial_done:
             rows += [("d", f"{info.d_mm:.1f} mm"), ("angle", f"{info.angle_deg:.1f} deg")]
-        rows.append(("height", f"{(tip[2] - g.board_top) / _MM:.1f} mm"))
+        rows.append(("height", f"{(tip[2] - g.board_top) / MM:.1f} mm"))
         trial = session.trial
         if trial is not None:
             rows.append(("target", f"position {trial.target_position}"))

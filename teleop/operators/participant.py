@@ -45,13 +45,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from mjx_peg import scripted as planner
+from mjx_peg.dimensions import MM
 from teleop import mapping as mapping_lib
 from teleop.autonomy import Mode
 from teleop.config import MappingConfig
 from teleop.devices.base import ControllerSample, Device
 from teleop.operators.plan import PlanFollower, planner_pose
 
-_MM = 1e-3
 EFFECTIVE_WIDTH_FACTOR = 4.133
 """We = 4.133 SD: a target of width W is hit by 96% of endpoints of SD W / 4.133 (MacKenzie 1992)."""
 
@@ -334,7 +334,7 @@ def retime(
     for w in waypoints:
         pose = np.asarray(w.pose, float)
         delta = pose - previous[0]
-        distance_mm = float(np.linalg.norm(delta[:3])) / _MM
+        distance_mm = float(np.linalg.norm(delta[:3])) / MM
         roll_deg = abs(math.degrees(delta[3]))
         jaw_change = abs(w.jaw - previous[1]) > 1e-9
         spread = max(0.2, rng.lognormal(0.0, params.movement_time_cv))
@@ -523,33 +523,33 @@ class SimulatedParticipant(PlanFollower, Device):
     # --- the precision part -------------------------------------------------------------
     def _start_grasp(self, view, primary: bool) -> None:
         g = self.geometry
-        ring_pos, ring_mat = view.ring_mm * _MM, view.ring_rotation
+        ring_pos, ring_mat = view.ring_mm * MM, view.ring_rotation
         midpoints, _ = planner.wall_grasp_points(g, ring_pos, ring_mat)
-        wall = int(np.argmin(np.linalg.norm(midpoints[:, :2] - view.tip_mm[:2] * _MM, axis=-1)))
+        wall = int(np.argmin(np.linalg.norm(midpoints[:, :2] - view.tip_mm[:2] * MM, axis=-1)))
         # Endpoint error of the aimed reach: across and along the wall, SD = W / 4.133.
         error = self._rng.normal(0.0, self.widths.precise_mm / EFFECTIVE_WIDTH_FACTOR, size=2)
         if not primary:
             error *= 0.5
-        aimed = ring_pos + np.array([*error * _MM, 0.0])
+        aimed = ring_pos + np.array([*error * MM, 0.0])
         start = planner_pose(view.command)
         waypoints, self._drop = planner.plan_grasp(g, self._transfer, start, aimed, ring_mat, wall)
         self._attempts += 1
         self._plan("grasp", waypoints, view, self.widths.precise_mm)
 
     def _start_carry(self, view, phase: str) -> None:
-        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * _MM
+        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * MM
         sd = self.widths.place_mm / EFFECTIVE_WIDTH_FACTOR
         if phase == "recarry":
             sd *= 0.3  # the corrective submovement, visually guided
-        destination = view.target_peg_mm * _MM + self._rng.normal(0.0, sd, size=2) * _MM
+        destination = view.target_peg_mm * MM + self._rng.normal(0.0, sd, size=2) * MM
         start = planner_pose(view.command)
         waypoints = planner.plan_carry(self.geometry, self._transfer, start, offset, destination, self._drop)
         self._plan(phase, waypoints, view, self.widths.place_mm)
 
     def _start_release(self, view) -> None:
-        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * _MM
+        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * MM
         start = planner_pose(view.command)
-        destination = view.target_peg_mm * _MM
+        destination = view.target_peg_mm * MM
         waypoints = planner.plan_release(self.geometry, self._transfer, start, offset, destination, self._drop)
         self._plan("release", waypoints, view, self.widths.precise_mm)
 

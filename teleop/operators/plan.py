@@ -15,29 +15,28 @@ import math
 import numpy as np
 
 from mjx_peg import scripted as planner
+from mjx_peg.dimensions import MM
 from teleop import mapping as mapping_lib
 from teleop.config import MappingConfig
-
-_MM = 1e-3
 
 
 def ring_lifted(geometry: planner.SceneGeometry, view) -> bool:
     """The ring's lowest corner is above the peg tops (a view's ring pose, mm)."""
-    corners_z = view.ring_mm[2] * _MM + geometry.ring_corners @ view.ring_rotation[2]
+    corners_z = view.ring_mm[2] * MM + geometry.ring_corners @ view.ring_rotation[2]
     return bool(np.min(corners_z) > geometry.peg_top)
 
 
 def hand_for_pose(mapping: MappingConfig, anchor, pose, jaw: float):
     """The hand position (mm), orientation (wxyz, or None) and grip that command a planned tool
     pose `(x, y, z, roll)` (m, rad) and jaw angle (rad) through the mapping engaged at `anchor`."""
-    tool = mapping_lib.ToolCommand(pose[:3] / _MM, [math.degrees(pose[3]), 0.0, 0.0], math.degrees(jaw))
+    tool = mapping_lib.ToolCommand(pose[:3] / MM, [math.degrees(pose[3]), 0.0, 0.0], math.degrees(jaw))
     position, quat = mapping_lib.inverse_target(mapping, anchor, tool)
     return position, quat, mapping_lib.jaw_to_grip(mapping, tool.jaw_deg)
 
 
 def planner_pose(command: mapping_lib.ToolCommand) -> tuple[np.ndarray, float]:
     """A command as the planner's (pose (x, y, z m, roll rad), jaw rad); the wrist is taken as straight."""
-    pose = np.array([*(command.position_mm * _MM), math.radians(command.angles_deg[0])])
+    pose = np.array([*(command.position_mm * MM), math.radians(command.angles_deg[0])])
     return pose, math.radians(command.jaw_deg)
 
 

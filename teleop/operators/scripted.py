@@ -26,13 +26,12 @@ from collections.abc import Callable
 import numpy as np
 
 from mjx_peg import scripted as planner
+from mjx_peg.dimensions import MM
 from teleop import mapping as mapping_lib
 from teleop.autonomy import Mode
 from teleop.config import MappingConfig
 from teleop.devices.base import ControllerSample, Device
 from teleop.operators.plan import PlanFollower, planner_pose
-
-_MM = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,24 +174,24 @@ class ScriptedOperator(PlanFollower, Device):
 
     def _start_grasp(self, view, primary: bool) -> None:  # every grasp aimed alike
         g, cfg = self.geometry, self.config.transfer
-        ring_pos, ring_mat = view.ring_mm * _MM, view.ring_rotation
+        ring_pos, ring_mat = view.ring_mm * MM, view.ring_rotation
         midpoints, _ = planner.wall_grasp_points(g, ring_pos, ring_mat)
-        wall = int(np.argmin(np.linalg.norm(midpoints[:, :2] - view.tip_mm[:2] * _MM, axis=-1)))
+        wall = int(np.argmin(np.linalg.norm(midpoints[:, :2] - view.tip_mm[:2] * MM, axis=-1)))
         waypoints, self._drop = planner.plan_grasp(g, cfg, planner_pose(view.command), ring_pos, ring_mat, wall)
         self._attempts += 1
         self._plan("grasp", waypoints, view)
 
     def _start_carry(self, view, phase: str) -> None:
-        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * _MM
-        destination = view.target_peg_mm * _MM
+        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * MM
+        destination = view.target_peg_mm * MM
         waypoints = planner.plan_carry(
             self.geometry, self.config.transfer, planner_pose(view.command), offset, destination, self._drop
         )
         self._plan(phase, waypoints, view)
 
     def _start_release(self, view) -> None:
-        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * _MM
-        destination = view.target_peg_mm * _MM
+        offset = (view.ring_mm[:2] - view.tip_mm[:2]) * MM
+        destination = view.target_peg_mm * MM
         waypoints = planner.plan_release(
             self.geometry, self.config.transfer, planner_pose(view.command), offset, destination, self._drop
         )

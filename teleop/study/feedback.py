@@ -20,9 +20,9 @@ import mujoco
 import numpy as np
 
 from mjx_peg import scripted
+from mjx_peg.dimensions import MM
 from teleop.autonomy import Mode
 
-_MM = 1e-3
 _COLOUR = (0.2, 1.0, 0.3, 0.45)
 
 
@@ -56,13 +56,13 @@ def grasp_pose(session, depth_mm: float = 5.0) -> GraspPose:
     roll = scripted.roll_for_normal(normals[wall], current, g.roll_range)
     error = abs(math.degrees(roll - current)) % 180.0
     point = midpoints[wall].copy()
-    point[2] += 0.5 * g.wall_height - depth_mm * _MM
+    point[2] += 0.5 * g.wall_height - depth_mm * MM
     return GraspPose(
-        point_mm=point / _MM,
+        point_mm=point / MM,
         normal=normals[wall].copy(),
         roll_deg=math.degrees(roll),
         roll_error_deg=min(error, 180.0 - error),
-        distance_mm=float(np.linalg.norm(midpoints[wall, :2] - tip[:2]) / _MM),
+        distance_mm=float(np.linalg.norm(midpoints[wall, :2] - tip[:2]) / MM),
         wall=wall,
     )
 
@@ -98,7 +98,7 @@ class GraspPoseOverlay:
         jaw_thickness_mm: float = 1.2,
     ):
         self.always = always
-        self._size = np.array([jaw_thickness_mm, jaw_width_mm, jaw_length_mm]) * 0.5 * _MM
+        self._size = np.array([jaw_thickness_mm, jaw_width_mm, jaw_length_mm]) * 0.5 * MM
         self._handed_over_trial: int | None = None
 
     def active(self, session) -> bool:
@@ -120,19 +120,19 @@ class GraspPoseOverlay:
         normal = np.array([*pose.normal, 0.0])
         along = np.array([-pose.normal[1], pose.normal[0], 0.0])
         rotation = np.stack([normal, along, np.array([0.0, 0.0, 1.0])], axis=1)  # columns: the box's axes
-        point = pose.point_mm * _MM
+        point = pose.point_mm * MM
         half_wall = float(np.linalg.norm(g.wall_midpoints[pose.wall, :2])) - g.hole_inradius  # half the thickness
-        offset = half_wall + self._size[0] + 0.3 * _MM
+        offset = half_wall + self._size[0] + 0.3 * MM
         for side in (-1.0, 1.0):
             centre = point + side * offset * normal + np.array([0.0, 0.0, self._size[2] * 0.6])
             _add(scene, mujoco.mjtGeom.mjGEOM_BOX, self._size, centre, rotation, _COLOUR)
         # The opening axis, through the grasp point.
-        axis_half = 6.0 * _MM
+        axis_half = 6.0 * MM
         axis_rotation = np.stack([along, np.array([0.0, 0.0, 1.0]), normal], axis=1)  # capsule along its z: normal
         _add(
             scene,
             mujoco.mjtGeom.mjGEOM_CAPSULE,
-            [0.25 * _MM, axis_half, 0.0],
+            [0.25 * MM, axis_half, 0.0],
             point + np.array([0.0, 0.0, self._size[2] * 1.3]),
             axis_rotation,
             (1.0, 1.0, 0.2, 0.7),

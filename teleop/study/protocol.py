@@ -17,6 +17,7 @@ import dataclasses
 from collections.abc import Callable, Sequence
 
 from mjx_peg import scripted
+from mjx_peg.dimensions import MM
 from teleop.config import TrialConfig
 
 LEG_SEQUENCE: tuple[tuple[int, int], ...] = ((1, 2), (2, 3), (3, 1))
@@ -27,8 +28,6 @@ ENDING_REASONS = ("stopped", "input ended")
 
 PAPER_REPEATS = 9
 """The paper's participants carried out the procedure nine times."""
-
-_MM = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +104,7 @@ def leg_trial(session, leg: Leg, previous: LegResult | None, time_limit_s: float
         reason = "first leg"
     elif not previous.success:
         reason = "previous leg failed"
-    elif not scripted.ring_on_peg(session.model, session.data, session.peg_mm(leg.source) * _MM):
+    elif not scripted.ring_on_peg(session.model, session.data, session.peg_mm(leg.source) * MM):
         reason = "ring not on the start peg"
     else:
         reason = None
