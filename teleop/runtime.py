@@ -361,6 +361,46 @@ def _jsonable_sample(sample: ControllerSample | None) -> dict | None:
     }
 
 
+@dataclasses.dataclass
+class TrialRun:
+    """What a session tracks during one trial; `Session.start_trial` makes a fresh one."""
+
+    start_s: float
+    """Session time the trial started."""
+    command: ToolCommand
+    """The instrument's current command."""
+    autonomy: autonomy_lib.AutonomyState
+    """The autonomy state machine's state."""
+    setpoint: np.ndarray
+    """AUTO's setpoint (x mm, y mm, roll deg)."""
+    target_mm: np.ndarray
+    """Centre of the target peg."""
+    mapping: mapping_lib.MappingState = dataclasses.field(default_factory=mapping_lib.MappingState)
+    """The clutched mapping's anchors."""
+    records: list[dict] = dataclasses.field(default_factory=list)
+    """The trial's tick records (for M)."""
+    events: list[tuple[float, str]] = dataclasses.field(default_factory=list)
+    """(session time, event) of the trial's events."""
+    decisions: int = 0
+    """Policy decisions made."""
+    auto_active: bool = False
+    """AUTO has reached the coarse-control pose and is deciding."""
+    auto_goal: ToolCommand | None = None
+    """The setpoint AUTO is travelling to; None once it is there."""
+    auto_settle: int = 0
+    """Ticks AUTO still waits at a reached setpoint before the policy looks."""
+    auto_fresh: bool = True
+    """The next decision starts a new frame stack (as an episode's reset)."""
+    auto_history: list[tuple[float, ...]] = dataclasses.field(default_factory=list)
+    """AUTO's setpoints, rounded: the frames the policy has seen."""
+    auto_windows: collections.Counter = dataclasses.field(default_factory=collections.Counter)
+    """How often each window of `frame_stack` setpoints has been decided on."""
+    auto_looping: bool = False
+    """The policy repeats itself: hand over."""
+    goal_reached: bool = False
+    """The last decision saw the env's success (d and angle within bounds)."""
+
+
 class Session:
     """One person (or a device standing in for one) doing ring transfers with the policy's help.
 
@@ -547,24 +587,24 @@ class Session:
     def _auto_command(self, previous: ToolCommand, events: list[str]) -> ToolCommand:
         """AUTO's command for this tick: towards the coarse pose, then towards each action's setpoint."""
         settle = self.config.autonomy.auto_settle_ticks
-        if not self._auto_active:
+        if not self._run.auto_active:
             goal = self._auto_pose(previous)
             command = mapping_lib.rate_limit(self._auto_mapping, previous, goal, self.dt)
             if command.close_to(goal, 1e-9):
-                self._auto_active, self._auto_goal, self._auto_settle = True, None, settle
-                self._auto_fresh = True  # a new stack of frames, as an episode's reset
-                self._setpoint = np.array([goal.position_mm[0], goal.position_mm[1], goal.angles_deg[0]])
+                self._run.auto_active, self._run.auto_goal, self._run.auto_settle = True, None, settle
+                self._run.auto_fresh = True  # a new stack of frames, as an episode's reset
+                self._run.setpoint = np.array([goal.position_mm[0], goal.position_mm[1], goal.angles_deg[0]])
                 stack = self.env_config.render.frame_stack
-                self._auto_history = [self._setpoint_key(self._setpoint)] * stack
-                self._auto_windows.clear()
+                self._run.auto_history = [self._setpoint_key(self._run.setpoint)] * stack
+                self._run.auto_windows.clear()
                 events.append("auto engaged")
             return command
-        if self._auto_goal is not None:
-            command = mapping_lib.rate_limit(self._auto_mapping, previous, self._auto_goal, self.dt)
-            if command.close_to(self._auto_goal, 1e-9):
-                self._auto_goal, self._auto_settle = None, settle
+        if self._run.auto_goal is not None:
+            command = mapping_lib.rate_limit(self._auto_mapping, previous, self._run.auto_goal, self.dt)
+            if command.close_to(self._run.auto_goal, 1e-9):
+                self._run.auto_goal, self._run.auto_settle = None, settle
             return command
-        self._auto_settle = max(0, self._auto_settle - 1)
+        self._run.auto_settle = max(0, self._run.auto_settle - 1)
         return previous
 
     @staticmethod
@@ -577,24 +617,24 @@ class Session:
         Returns:
             (action, d_mm, angle_deg, latency_s) of the decision.
         """
-        action, d, angle, latency = self.autopilot.decide(self.data, fresh=self._auto_fresh)
-        self._auto_fresh = False
+        action, d, angle, latency = self.autopilot.decide(self.data, fresh=self._run.auto_fresh)
+        self._run.auto_fresh = False
         env = self.env_config
-        self._goal_reached = d <= env.success_distance_mm and angle <= env.success_angle_deg
-        if self._goal_reached:
+        self._run.goal_reached = d <= env.success_distance_mm and angle <= env.success_angle_deg
+        if self._run.goal_reached:
             return action, d, angle, latency
         # The frames the policy sees are those of its last `frame_stack` setpoints: the same
         # setpoints again would show it the same frames, and it would repeat itself forever.
-        window = tuple(self._auto_history[-env.render.frame_stack :])
-        if self._auto_windows[window] >= self.config.autonomy.auto_loop_repeats:
-            self._auto_looping = True
+        window = tuple(self._run.auto_history[-env.render.frame_stack :])
+        if self._run.auto_windows[window] >= self.config.autonomy.auto_loop_repeats:
+            self._run.auto_looping = True
             return action, d, angle, latency
-        self._auto_windows[window] += 1
-        self._setpoint = self.auto_setpoint(self._setpoint, action)
-        self._auto_history.append(self._setpoint_key(self._setpoint))
-        self._auto_goal = self._coarse_command(*self._setpoint)
-        self._autonomy = autonomy_lib.count_decision(self._autonomy)
-        self._decisions += 1
+        self._run.auto_windows[window] += 1
+        self._run.setpoint = self.auto_setpoint(self._run.setpoint, action)
+        self._run.auto_history.append(self._setpoint_key(self._run.setpoint))
+        self._run.auto_goal = self._coarse_command(*self._run.setpoint)
+        self._run.autonomy = autonomy_lib.count_decision(self._run.autonomy)
+        self._run.decisions += 1
         return action, d, angle, latency
 
     # ----------------------------------------------------------------------------------
@@ -639,23 +679,13 @@ class Session:
         self._trial_index += 1
         self._trial = trial
         self._trial_done = False
-        self._trial_start_s = self.time_s
-        self._trial_records: list[dict] = []
-        self._trial_events: list[tuple[float, str]] = []
-        self._decisions = 0
-        self._command = start
-        self._autonomy = autonomy_lib.initial_state(self.config.autonomy)
-        self._mapping = mapping_lib.MappingState()
-        self._auto_active = False
-        self._auto_goal: ToolCommand | None = None
-        self._auto_settle = 0
-        self._auto_fresh = True
-        self._auto_history: list[tuple[float, ...]] = []
-        self._auto_windows: collections.Counter = collections.Counter()
-        self._auto_looping = False
-        self._setpoint = np.array([*tool_xy, roll])
-        self._goal_reached = False
-        self._target_mm = self.peg_mm(trial.target_position)
+        self._run = TrialRun(
+            start_s=self.time_s,
+            command=start,
+            autonomy=autonomy_lib.initial_state(self.config.autonomy),
+            setpoint=np.array([*tool_xy, roll]),
+            target_mm=self.peg_mm(trial.target_position),
+        )
         self._result = None
         self._trial_start_clock = self._clock_s()
         self._write(
@@ -681,7 +711,7 @@ class Session:
     @property
     def target_mm(self) -> np.ndarray | None:
         """Centre (mm) of the current trial's target peg."""
-        return None if self._trial is None else self._target_mm.copy()
+        return None if self._trial is None else self._run.target_mm.copy()
 
     @property
     def trial_mode(self) -> str:
@@ -691,12 +721,12 @@ class Session:
     @property
     def mode(self) -> Mode:
         """The current mode."""
-        return self._autonomy.mode
+        return self._run.autonomy.mode
 
     @property
     def command(self) -> ToolCommand:
         """The instrument's current command."""
-        return self._command
+        return self._run.command
 
     @property
     def trial_done(self) -> bool:
@@ -705,7 +735,7 @@ class Session:
 
     def ring_released_on_target(self) -> bool:
         """The ring sits on the target peg and touches nothing of the instrument."""
-        if not scripted.ring_on_peg(self.model, self.data, self._target_mm * MM, self.geometry):
+        if not scripted.ring_on_peg(self.model, self.data, self._run.target_mm * MM, self.geometry):
             return False
         for contact in self.data.contact[: self.data.ncon]:
             pair = {int(contact.geom1), int(contact.geom2)}
@@ -732,14 +762,14 @@ class Session:
         except Exception as error:  # a device failing mid-session holds the instrument, never crashes it
             sample = None
             fault = f"device error: {(str(error).splitlines() or [type(error).__name__])[0]}"
-        looping, self._auto_looping = self._auto_looping, False
+        looping, self._run.auto_looping = self._run.auto_looping, False
         state, events = autonomy_lib.update(
             cfg.autonomy,
-            self._autonomy,
+            self._run.autonomy,
             sample,
             fault,
             self.dt,
-            goal_reached=self._goal_reached,
+            goal_reached=self._run.goal_reached,
             auto_available=self.autopilot is not None,
             auto_looping=looping,
         )
@@ -749,22 +779,22 @@ class Session:
         if finished:
             events.append(f"input ended: {finished}")
         mode = state.mode
-        self._goal_reached = False
+        self._run.goal_reached = False
         if mode is not Mode.AUTO:
-            self._auto_active = False
-            self._auto_goal = None
+            self._run.auto_active = False
+            self._run.auto_goal = None
         if mode is not Mode.MANUAL:
-            self._mapping = mapping_lib.MappingState()  # re-engages (both poses recorded) on return
+            self._run.mapping = mapping_lib.MappingState()  # re-engages (both poses recorded) on return
 
-        previous = self._command
+        previous = self._run.command
         if mode is Mode.AUTO:
-            self._command = self._auto_command(previous, events)
+            self._run.command = self._auto_command(previous, events)
         elif mode is Mode.MANUAL:
             assert sample is not None
-            self._mapping, self._command = mapping_lib.follow(
+            self._run.mapping, self._run.command = mapping_lib.follow(
                 cfg.mapping,
                 self.limits,
-                self._mapping,
+                self._run.mapping,
                 previous,
                 sample.position_mm,
                 sample.orientation_wxyz,
@@ -772,12 +802,12 @@ class Session:
                 sample.clutch,
                 self.dt,
             )
-        self._autonomy = state
+        self._run.autonomy = state
 
         # --- physics ---------------------------------------------------------------------
         substeps = self.env_config.substeps
         start_ctrl = self.actuator_targets(previous)
-        end_ctrl = self.actuator_targets(self._command)
+        end_ctrl = self.actuator_targets(self._run.command)
         physics_start = time.perf_counter()
         for k in range(1, substeps + 1):
             self.data.ctrl[self.geometry.actuators] = start_ctrl + (k / substeps) * (end_ctrl - start_ctrl)
@@ -788,14 +818,14 @@ class Session:
 
         # --- policy, measurement ----------------------------------------------------------
         action = latency = None
-        if mode is Mode.AUTO and self._auto_active and self._auto_goal is None and self._auto_settle == 0:
+        if mode is Mode.AUTO and self._run.auto_active and self._run.auto_goal is None and self._run.auto_settle == 0:
             action, d, angle, latency = self._auto_decide()
         else:
             d, angle, _ = self.meter(self.data)
 
         complete = self.ring_released_on_target()
         for event in events:
-            self._trial_events.append((t, event))
+            self._run.events.append((t, event))
         compute_ms = 1e3 * (time.perf_counter() - wall_start)
         info = TickInfo(
             t_s=t,
@@ -820,7 +850,7 @@ class Session:
             self._end_trial(True, "complete")
         elif finished:
             self._end_trial(False, "input ended")
-        elif self.time_s - self._trial_start_s >= self._trial.time_limit_s - 1e-9:
+        elif self.time_s - self._run.start_s >= self._trial.time_limit_s - 1e-9:
             self._end_trial(False, "time limit")
         return info
 
@@ -832,12 +862,12 @@ class Session:
             trial=self._trial_index,
             mode=info.mode,
             hold_reason=info.hold_reason,
-            command=self._command,
+            command=self._run.command,
             tip_mm=self.data.site_xpos[g.tip_site] / MM,
             tip_rotation=self.data.site_xmat[g.tip_site].reshape(3, 3).copy(),
             ring_mm=self.data.xpos[g.ring_body] / MM,
             ring_rotation=self.data.xmat[g.ring_body].reshape(3, 3).copy(),
-            target_peg_mm=self._target_mm.copy(),
+            target_peg_mm=self._run.target_mm.copy(),
             d_mm=info.d_mm,
             angle_deg=info.angle_deg,
             events=info.events,
@@ -846,7 +876,7 @@ class Session:
 
     def _log_tick(self, info: TickInfo, sample: ControllerSample | None, now: float) -> None:
         g = self.geometry
-        state = self._autonomy
+        state = self._run.autonomy
         record = {
             "type": "tick",
             "trial": self._trial_index,
@@ -856,7 +886,7 @@ class Session:
             "hold_reason": info.hold_reason,
             "controller": _jsonable_sample(sample),
             "age_s": None if sample is None else round(now - sample.timestamp_s, 6),
-            "tool": self._command.as_dict(),
+            "tool": self._run.command.as_dict(),
             "tip_mm": (self.data.site_xpos[g.tip_site] / MM).round(4).tolist(),
             "ring_mm": (self.data.xpos[g.ring_body] / MM).round(4).tolist(),
             "d_mm": round(info.d_mm, 4),
@@ -868,7 +898,7 @@ class Session:
             "raw_override_mm": round(state.raw_override_mm, 4),
             "events": list(info.events),
         }
-        self._trial_records.append(record)
+        self._run.records.append(record)
         self._write(record)
 
     def _write(self, record: dict) -> None:
@@ -877,7 +907,7 @@ class Session:
 
     def _end_trial(self, success: bool, reason: str) -> None:
         t_end = self.time_s
-        duration = t_end - self._trial_start_s
+        duration = t_end - self._run.start_s
         clock_duration = self._clock_s() - self._trial_start_clock
         result = TrialResult(
             trial=self._trial_index,
@@ -887,10 +917,10 @@ class Session:
             success=success,
             reason=reason,
             T_s=clock_duration if success else None,
-            M_mm=controller_travel_mm(self._trial_records),
+            M_mm=controller_travel_mm(self._run.records),
             duration_s=duration,
-            decisions=self._decisions,
-            events=tuple(self._trial_events),
+            decisions=self._run.decisions,
+            events=tuple(self._run.events),
         )
         self._write(
             {

@@ -222,7 +222,7 @@ def test_a_looping_policy_hands_over_instead_of_flipping(policy, autopilot, tmp_
     assert "auto looping" in info.events and info.mode is Mode.HOLD and info.hold_reason == "auto looping"
     # Setpoints A, B, A, B, A, B: the sixth decision sees the window (A, B, A, B) again and is refused.
     assert len(session.autopilot.actions) == 40 - 6 and session.autopilot.actions[0] == 22
-    assert session._decisions == 5
+    assert session._run.decisions == 5
     # It stays where it is until the person moves.
     for _ in range(10):
         assert session.step().mode is Mode.HOLD
