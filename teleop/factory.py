@@ -44,7 +44,7 @@ def make_device(args, model, mapping, clock):
     from teleop.devices.base import DeviceError
 
     if args.device == "scripted":
-        from mjx_peg.scripted import SceneGeometry
+        from mjx_peg.geometry import SceneGeometry
         from teleop.operators.scripted import ScriptedOperator
 
         return ScriptedOperator(SceneGeometry.from_model(model), mapping, clock=clock)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from mjx_peg import scene as scene_lib
-from mjx_peg.scripted import SceneGeometry
+from mjx_peg.geometry import SceneGeometry
 from teleop.operators import participant as om
 from teleop.runtime import Autopilot, Session, SimulatedClock
 from teleop.session_log import read_log, trial_metrics

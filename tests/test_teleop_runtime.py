@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from mjx_peg import scene as scene_lib
+from mjx_peg.geometry import SceneGeometry
 from mjx_peg.renderer import Renderer, geom_poses
-from mjx_peg.scripted import SceneGeometry
 from teleop.autonomy import Mode
 from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
 from teleop.devices.base import Device, DeviceError

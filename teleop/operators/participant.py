@@ -360,7 +360,7 @@ class SimulatedParticipant(PlanFollower, Device):
     """A simulated person holding the handheld controller (see the module's docstring).
 
     Args:
-        geometry: the scene's static geometry (`mjx_peg.scripted.SceneGeometry.from_model`).
+        geometry: the scene's static geometry (`mjx_peg.geometry.SceneGeometry.from_model`).
         params: the participant's parameters (`draw_participant`).
         mapping: the session's mapping config (the participant inverts it).
         feedback: the grasp pose is overlaid at the handover (shortens the identification).

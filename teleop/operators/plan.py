@@ -59,7 +59,7 @@ class PlanFollower:
       (the ring missed the peg), else `give_up_phase`.
 
     Args:
-        geometry: the scene's static geometry (`mjx_peg.scripted.SceneGeometry.from_model`).
+        geometry: the scene's static geometry (`mjx_peg.geometry.SceneGeometry.from_model`).
         mapping: the session's mapping config (the hand inverts it).
         max_attempts: grasps tried in a trial before giving up (the first is always made).
         give_up_phase: the phase entered on giving up (the trial then runs into its time limit).

@@ -73,7 +73,7 @@ class ScriptedOperator(PlanFollower, Device):
     """A simulated person holding the handheld controller.
 
     Args:
-        geometry: the scene's static geometry (`mjx_peg.scripted.SceneGeometry.from_model`).
+        geometry: the scene's static geometry (`mjx_peg.geometry.SceneGeometry.from_model`).
         mapping: the session's mapping config (the operator inverts it).
         config: its behaviour.
         clock: the clock that stamps its samples (the session's `SimulatedClock` headless).

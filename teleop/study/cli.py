@@ -283,7 +283,7 @@ def _study_device(args, model, mapping, clock, condition):
     if args.device == "simulated":
         import numpy as np
 
-        from mjx_peg.scripted import SceneGeometry
+        from mjx_peg.geometry import SceneGeometry
         from teleop.operators.participant import SimulatedParticipant, draw_participant
 
         params = draw_participant(np.random.default_rng([args.seed, 1]))

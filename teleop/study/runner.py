@@ -386,7 +386,7 @@ _GEOMETRY_CACHE: dict = {}
 def _geometry(env: EnvConfig):
     """The scene's static geometry for an env config (read once)."""
     from mjx_peg import scene as scene_lib
-    from mjx_peg.scripted import SceneGeometry
+    from mjx_peg.geometry import SceneGeometry
 
     key = env.scene_file or env.layout
     if key not in _GEOMETRY_CACHE:
