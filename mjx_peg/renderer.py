@@ -77,6 +77,12 @@ def camera_rays(model: mujoco.MjModel, camera: str, width: int, height: int, pix
     return origin.astype(np.float32), directions.astype(np.float32)
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
 def _host_device():
     """The CPU device, where the backend has one (None: JAX's default device)."""
     try:
@@ -285,6 +291,17 @@ class Renderer:
         self._camera = _CameraProjection.of(model, config)
         self.windows = None if windows is None else self._checked_windows(windows)
 
+    @property
+    def origin(self) -> np.ndarray:
+        """(3,) float32, world frame: where every observation ray starts (the fixed camera's position)."""
+        return _read_only(self._origin)
+
+    @property
+    def directions(self) -> np.ndarray:
+        """(P, 3) float32 unit vectors, world frame: the observation's rays, one per ROI sample,
+        P = (image_size * supersample)**2 in row-major order (what `cast` and `frame` cast)."""
+        return _read_only(self._directions)
+
     def _checked_windows(self, windows: dict[int, tuple[int, int]]) -> tuple[_Window, ...]:
         n = self.config.image_size * self.config.supersample
         moving = {int(i): (g.kind, g.sizes[k]) for g in self._moving_groups for k, i in enumerate(g.ids)}
@@ -364,7 +381,7 @@ class Renderer:
             geom_id = jax.lax.dynamic_update_slice(geom_id, jnp.where(in_front, w.geom, old_id), corner)
             depth = jax.lax.dynamic_update_slice(depth, jnp.minimum(hit_depth, old_depth), corner)
             cos = jax.lax.dynamic_update_slice(cos, jnp.where(in_front, hit_cos, old_cos), corner)
-        return geom_id.ravel(), depth.ravel(), self._shade(geom_id.ravel(), cos.ravel())
+        return geom_id.ravel(), depth.ravel(), self.shade(geom_id.ravel(), cos.ravel())
 
     def _observation_rays(self):
         cfg = self.config
@@ -392,9 +409,12 @@ class Renderer:
         origin = self._origin if origin is None else origin
         directions = self._directions if directions is None else directions
         geom_id, depth, cos = _cast_groups(self._all_groups, geom_xpos, geom_xmat, origin, directions)
-        return geom_id, depth, self._shade(geom_id, cos)
+        return geom_id, depth, self.shade(geom_id, cos)
 
-    def _shade(self, geom_id, cos):
+    def shade(self, geom_id, cos):
+        """Gray level in [0, 1] of ray hits: each geom's albedo, lit by the ambient term plus the
+        diffuse term times `cos` (the cosine between the ray and the surface normal, clipped at
+        0); 0 where `geom_id` is -1 (no hit). Any shape, elementwise."""
         albedo = jnp.asarray(self._albedo)[jnp.maximum(geom_id, 0)]
         shade = albedo * (_AMBIENT + _DIFFUSE * jnp.clip(cos, 0.0, 1.0))
         return jnp.where(geom_id >= 0, shade, 0.0)
@@ -406,7 +426,7 @@ class Renderer:
         in_front = depth < static_depth
         geom_id = jnp.where(in_front, geom_id, static_id)
         cos = jnp.where(in_front, cos, static_cos)
-        return geom_id, jnp.minimum(depth, static_depth), self._shade(geom_id, cos)
+        return geom_id, jnp.minimum(depth, static_depth), self.shade(geom_id, cos)
 
     def frame(self, geom_xpos, geom_xmat) -> jax.Array:
         """The observation frame: the ROI in grayscale, (image_size, image_size) uint8."""

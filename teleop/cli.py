@@ -1,9 +1,8 @@
-"""`mjx-peg teleop`: an interactive (or headless) semi-autonomous session, its benchmark, calibration.
+"""`mjx-peg teleop`: an interactive (or headless) semi-autonomous session, calibration, the marker.
 
     mjx-peg teleop --checkpoint PATH --device handheld|webcam|keyboard|replay|scripted
                    [--mode semi|manual] [--headless] [--record out.mp4] [--log session.jsonl]
                    [--source 1 --target 2 | --protocol REPEATS] [--replay-log LOG] ...
-    mjx-peg teleop bench [--checkpoint PATH] [--seconds 20] [--json out.json]
     mjx-peg teleop calibrate ...      (teleop.calibration)
     mjx-peg teleop marker --out marker.svg [--controller-out controller.json] ...
 
@@ -52,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
         description=textwrap.fill(
             "Semi-autonomous peg transfer: the policy approaches (AUTO), you take over by moving the "
             "controller (MANUAL), a pedal or key hands back. In the window, Enter starts each transfer. "
-            "Subcommands: bench, calibrate, marker.",
+            "Subcommands: calibrate, marker.",
             width=78,
         ),
         epilog=_key_map_text(),
@@ -322,12 +321,8 @@ def summary_lines(results, mode: str) -> list[str]:
 def main(argv: list[str]) -> int:
     """interactive semi-autonomous session (policy + handheld controller)
 
-    `mjx-peg teleop ...`: dispatches to `bench`, `calibrate` or a session.
+    `mjx-peg teleop ...`: dispatches to `calibrate`, `marker` or a session.
     """
-    if argv and argv[0] == "bench":
-        from teleop.bench import bench_main
-
-        return bench_main(argv[1:])
     if argv and argv[0] == "calibrate":
         from teleop.calibration import calibrate_main
 

@@ -1,37 +1,41 @@
 """`mjx-peg bench env`: a tiny run writes every renderer' figures; bad input exits 2."""
 
+import ast
 import json
+import pathlib
 
 import pytest
 
-from mjx_peg import bench, cli
+from benchmarks import cli as bench_cli
+from benchmarks import env as bench_env
+from mjx_peg import cli
 from train.config import PRESETS
 
 
 def test_bench_env_writes_every_renderer(tmp_path, capsys):
     path = tmp_path / "out" / "bench.json"
-    status = bench.main(["env", "--num-envs", "2", "--steps", "2", "--json", str(path)])
+    status = bench_cli.main(["env", "--num-envs", "2", "--steps", "2", "--json", str(path)])
     assert status == 0
     report = json.loads(path.read_text())
     assert report["backend"] and report["device_kind"]
     results = {r["renderer"]: r for r in report["results"]}
-    assert set(results) == set(bench.RENDERERS)
+    assert set(results) == set(bench_env.RENDERERS)
     for r in results.values():
         assert r["num_envs"] == 2 and r["steps"] == 2
         assert r["steps_per_s"] > 0 and r["seconds"] > 0 and r["compile_s"] > 0
         assert r["render_only"]["frames_per_s"] > 0
     assert 0.5 < report["agreement"]["geom_id_fraction"] <= 1.0
     table = capsys.readouterr().out
-    assert bench.OURS in table and bench.BASELINE in table
+    assert bench_env.OURS in table and bench_env.BASELINE in table
 
 
 def test_bench_env_times_the_kinematic_instrument(tmp_path):
     path = tmp_path / "bench.json"
     argv = ["env", "--num-envs", "2", "--steps", "2", "--renderers", "pure-jax", "--instrument", "kinematic"]
-    assert bench.main([*argv, "--json", str(path)]) == 0
+    assert bench_cli.main([*argv, "--json", str(path)]) == 0
     report = json.loads(path.read_text())
     assert report["env"]["instrument"] == "kinematic"
-    assert [r["renderer"] for r in report["results"]] == [bench.OURS] and report["results"][0]["steps_per_s"] > 0
+    assert [r["renderer"] for r in report["results"]] == [bench_env.OURS] and report["results"][0]["steps_per_s"] > 0
 
 
 @pytest.mark.parametrize(
@@ -54,7 +58,7 @@ def test_bad_arguments_exit_2(argv, capsys):
 
 def test_bad_argument_raises_usage_error():
     with pytest.raises(cli.UsageError):
-        bench.main(["env", "--steps", "-1"])
+        bench_cli.main(["env", "--steps", "-1"])
 
 
 def test_unknown_renderer_exits_2(capsys):
@@ -79,3 +83,25 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     assert 0.0 <= report["random_success"] <= 1.0 and report["env_steps_per_s_env_only"] > 0
     assert {"lower", "init", "collect", "learn"} <= set(report["compile_seconds"])
     assert "seconds_to_target" in capsys.readouterr().out
+
+
+def test_the_library_never_imports_the_benchmarks():
+    root = pathlib.Path(__file__).resolve().parents[1]
+    for package in ("mjx_peg", "train", "teleop"):
+        for path in sorted((root / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    modules = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    modules = [node.module or ""]
+                else:
+                    continue
+                assert not any(m == "benchmarks" or m.startswith("benchmarks.") for m in modules), path
+
+
+def test_bench_help_lists_every_benchmark(capsys):
+    assert bench_cli.main(["--help"]) == 0
+    listed = capsys.readouterr().out
+    assert set(bench_cli.BENCHMARKS) == {"env", "train", "memory", "gym", "learner", "runtime"}
+    for name in bench_cli.BENCHMARKS:
+        assert f"\n  {name} " in listed, name

@@ -5,8 +5,8 @@ import json
 
 import pytest
 
+from benchmarks.learner import time_learner
 from mjx_peg import cli
-from train.bench_learner import time_learner
 from train.config import PRESETS
 from train.networks import forward_flops
 

@@ -6,7 +6,6 @@ of one env truncated after 3 steps. Every call passes actions as `jnp.int32` and
 `jax.random.key`, so no call retraces; `test_no_retrace` checks that.
 """
 
-import copy
 import math
 
 import jax
@@ -258,16 +257,39 @@ def test_observation_stack_shifts(env, jit_step, start):
     np.testing.assert_array_equal(obs[..., -1], np.asarray(env.render(state.data)))
 
 
-def test_a_copy_steps_and_resets_with_its_own_render(env, start):
-    # The benchmarks swap a copy's renderer; the copy's jitted step and reset must follow it.
-    copy_ = copy.copy(env)
-    copy_.render = lambda data: jnp.full((env.config.render.image_size,) * 2, 7, jnp.uint8)
-    assert copy_._jitted_step is not env._jitted_step and copy_._jitted_reset is not env._jitted_reset
-    stepped = jax.jit(copy_.step)(start, act(4))
+class _OneGrayLevel:
+    """An observation renderer (`Renderer.frame`'s signature) whose every frame is gray level 7."""
+
+    def __init__(self, env):
+        self.size, self.ngeom = env.config.render.image_size, env.mj_model.ngeom
+
+    def frame(self, geom_xpos, geom_xmat):
+        assert geom_xpos.shape == (self.ngeom, 3) and geom_xmat.shape == (self.ngeom, 3, 3)
+        return jnp.full((self.size, self.size), 7, jnp.uint8)
+
+
+def test_an_env_observed_through_another_renderer_steps_and_resets_with_its_frames(env, jit_step, start):
+    gray = env.with_observation_renderer(_OneGrayLevel(env))
+    assert isinstance(gray.observation_renderer, _OneGrayLevel) and gray.mjx_model is env.mjx_model
+    stepped = jax.jit(gray.step)(start, act(4))
     assert np.all(np.asarray(stepped.obs[..., -1]) == 7)
     np.testing.assert_array_equal(np.asarray(stepped.obs[..., :-1]), np.asarray(start.obs[..., 1:]))
-    assert np.all(np.asarray(copy_.reset(jax.random.key(0)).obs) == 7)
+    ours = jit_step(start, act(4))  # the same physics and reward: only the frames differ
+    np.testing.assert_array_equal(np.asarray(stepped.data.qpos), np.asarray(ours.data.qpos))
+    assert float(stepped.reward) == float(ours.reward)
+    assert np.all(np.asarray(gray.reset(jax.random.key(0)).obs) == 7)
+    # This env is unchanged: its own renderer, its own frames.
+    assert env.observation_renderer is not gray.observation_renderer
     assert not np.all(np.asarray(env.reset(jax.random.key(0)).obs) == 7)
+
+
+def test_base_data_is_the_model_at_rest_that_starts_are_written_into(env, start):
+    base = env.base_data
+    np.testing.assert_array_equal(np.asarray(base.qpos), env.mj_model.qpos0.astype(base.qpos.dtype))
+    assert not np.any(np.asarray(base.geom_xpos))  # nothing computed
+    assert jax.tree.structure(base) == jax.tree.structure(start.data)
+    for ours, theirs in zip(jax.tree.leaves(base), jax.tree.leaves(start.data), strict=True):
+        assert (ours.shape, ours.dtype) == (theirs.shape, theirs.dtype)
 
 
 def test_workspace_clamps(env, jit_step, start):

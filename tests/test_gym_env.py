@@ -112,18 +112,18 @@ def test_a_short_sb3_run(one_torch_thread):
 
 
 # ----------------------------------------------------------------------------------------
-# The benchmark's settings (mjx_peg.bench_gym)
+# The benchmark's settings (benchmarks.gym_peer)
 # ----------------------------------------------------------------------------------------
 def test_benchmark_maps_our_settings_onto_sb3(one_torch_thread):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from mjx_peg import bench_gym
+    from benchmarks import gym_peer
     from train.networks import QNetwork
 
-    config = bench_gym.bench_config(6144)
-    assert config.env == bench_gym.BENCH_ENV
-    vec_env = DummyVecEnv([lambda: bench_gym.make_training_env(config)] * 2)
-    model = bench_gym.sb3_dqn(dataclasses.replace(config, num_envs=2, batch_size=4), vec_env, seed=0)
+    config = gym_peer.bench_config(6144)
+    assert config.env == gym_peer.BENCH_ENV
+    vec_env = DummyVecEnv([lambda: gym_peer.make_training_env(config)] * 2)
+    model = gym_peer.sb3_dqn(dataclasses.replace(config, num_envs=2, batch_size=4), vec_env, seed=0)
     assert model.gamma == 0.8 and model.batch_size == 4 and model.learning_starts == 1024
     assert model.train_freq.frequency == 16 and model.gradient_steps == round(0.25 * 2 * 16)
     assert model.target_update_interval == 800 and model.tau == 1.0 and model.max_grad_norm == 10.0
@@ -139,14 +139,14 @@ def test_benchmark_maps_our_settings_onto_sb3(one_torch_thread):
     _, rewards, _, infos = vec_env.step(np.array([0, 26]))
     for reward, info in zip(rewards, infos, strict=True):
         assert reward == pytest.approx(np.clip(info["eq1_reward"], -100, 100) * 0.01, abs=1e-6)
-    assert bench_gym.paper_learning_reward(config, 8100.0, wall_switch=False) == pytest.approx(1.0)
-    assert bench_gym.paper_learning_reward(config, 8100.0, wall_switch=True) == 0.0
+    assert gym_peer.paper_learning_reward(config, 8100.0, wall_switch=False) == pytest.approx(1.0)
+    assert gym_peer.paper_learning_reward(config, 8100.0, wall_switch=True) == 0.0
     with pytest.raises(ValueError, match="reward_transform"):
-        bench_gym.paper_learning_reward(dataclasses.replace(config, reward_transform="signed_sqrt"), 1.0, False)
+        gym_peer.paper_learning_reward(dataclasses.replace(config, reward_transform="signed_sqrt"), 1.0, False)
 
 
 def test_benchmark_arguments_are_checked():
-    from mjx_peg.bench_gym import GymBenchArgs
+    from benchmarks.gym_peer import GymBenchArgs
 
     for field, value in (("env_steps", 100), ("eval_every", 0), ("target_success", 1.5), ("learners", ("x",))):
         with pytest.raises(ValueError, match=field):

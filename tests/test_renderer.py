@@ -389,3 +389,25 @@ def test_windows_must_cover_the_moving_geoms(env):
         env.renderer.with_windows({k: v for k, v in windows.items() if k != first})
     with pytest.raises(ValueError, match="samples per side"):
         env.renderer.with_windows({**windows, first: (0, 4)})
+
+
+def test_the_observation_rays_are_public_read_only_and_what_cast_casts():
+    model = scene.load_scene(scene.asset_path("paper"))
+    renderer = Renderer(model, RenderConfig())
+    n = RenderConfig().image_size * RenderConfig().supersample
+    origin, directions = renderer.origin, renderer.directions
+    assert origin.shape == (3,) and directions.shape == (n * n, 3)
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=-1), 1.0, atol=1e-6)
+    with pytest.raises(ValueError):
+        directions[0, 0] = 0.0
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    xpos, xmat = geom_poses(data)
+    default, explicit = renderer.cast(xpos, xmat), renderer.cast(xpos, xmat, origin, directions)
+    for a, b in zip(default, explicit, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # `shade` is what `cast` shades with: a face-on hit is ambient plus diffuse; no hit is black.
+    geom_id = np.asarray(default[0])
+    face_on = np.asarray(renderer.shade(jnp.asarray(geom_id), jnp.ones(geom_id.shape)))
+    assert np.all(face_on[geom_id < 0] == 0.0) and np.all(face_on[geom_id >= 0] > 0.0)
+    assert np.all(np.asarray(default[2]) <= face_on + 1e-6)

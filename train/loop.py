@@ -189,6 +189,13 @@ class Trainer:
         """A half of the epoch (`_collect_fn`, `_learn_fn`), jitted to keep the state's layout."""
         return jax.jit(half, out_shardings=(self.state_shardings(state), None), donate_argnums=0)
 
+    def lower_epoch(self, state: TrainState) -> dict[str, jax.stages.Lowered]:
+        """The epoch's two programs, `{"collect": ..., "learn": ...}`, jitted as `epoch` jits them
+        and lowered for a state (arrays or shapes, e.g. `initial_shapes()`): `.compile()` one for
+        its `memory_analysis()` or its cost."""
+        halves = {"collect": self._collect_fn, "learn": self._learn_fn}
+        return {name: self._jit_half(half, state).lower(state) for name, half in halves.items()}
+
     def _jit_evaluate(self, num_episodes: int):
         return jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
 
@@ -325,9 +332,10 @@ class Trainer:
             target_params = optax.incremental_update(params, target_params, cfg.polyak_tau)
         return (params, target_params, opt_state, rng, grad_steps, replay), (loss, q_mean)
 
-    def _learn(self, params, target_params, opt_state, grad_steps, replay: ReplayState, rng):
+    def learn(self, params, target_params, opt_state, grad_steps, replay: ReplayState, rng):
         """An epoch's `updates_per_epoch` gradient steps on batches sampled from `replay`:
-        `((params, target_params, opt_state, grad_steps), mean loss, mean Q)`."""
+        `((params, target_params, opt_state, grad_steps), mean loss, mean Q)` (pure; what the
+        epoch's second half runs once the replay can feed it)."""
         carry = (params, target_params, opt_state, rng, grad_steps, replay)
         carry, (losses, q_means) = jax.lax.scan(self._update, carry, None, length=self.config.updates_per_epoch)
         params, target_params, opt_state, _, grad_steps, _ = carry
@@ -348,7 +356,7 @@ class Trainer:
         learning = (ts.env_steps >= cfg.learning_starts) & (self.replay.num_transitions(ts.replay) >= cfg.batch_size)
 
         def learn(args):
-            return self._learn(*args, ts.replay, k_update)
+            return self.learn(*args, ts.replay, k_update)
 
         def wait(args):
             return args, jnp.array(jnp.nan, jnp.float32), jnp.array(jnp.nan, jnp.float32)

@@ -25,7 +25,7 @@ def collect(ts):
 
 
 def learn(ts):
-    return tr._learn(ts.params, ts.target_params, ts.opt_state, ts.grad_steps, ts.replay, ts.rng)
+    return tr.learn(ts.params, ts.target_params, ts.opt_state, ts.grad_steps, ts.replay, ts.rng)
 
 
 out = {"mode": mode, "device": jax.devices()[0].device_kind}

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 import mjx_peg  # noqa: F401  (XLA flags before JAX starts)
-from train.bench_learner import filled_replay
+from benchmarks.learner import filled_replay
 from train.config import PRESETS
 from train.loop import Trainer
 
@@ -29,7 +29,7 @@ def main(rounds: int) -> None:
         params = trainer.network.init(jax.random.PRNGKey(0), jnp.zeros((1, 64, 64, 4), jnp.uint8), with_aux=True)
         args = (params, params, trainer.optimizer.init(params), jnp.zeros((), jnp.int32))
         replay = filled_replay(trainer, jax.random.PRNGKey(1))
-        learn[name] = (jax.jit(trainer._learn).lower(*args, replay, jax.random.PRNGKey(2)).compile(), args, replay)
+        learn[name] = (jax.jit(trainer.learn).lower(*args, replay, jax.random.PRNGKey(2)).compile(), args, replay)
     seconds = {name: [] for name in learn}
     for k in range(rounds):
         for name, (f, args, replay) in learn.items():

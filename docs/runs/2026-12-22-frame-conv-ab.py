@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 import mjx_peg  # noqa: F401  (XLA flags before JAX starts)
-from train.bench_learner import filled_replay
+from benchmarks.learner import filled_replay
 from train.config import PRESETS
 from train.loop import Trainer
 
@@ -45,7 +45,7 @@ def main(rounds: int) -> None:
     args = (params, params, after.optimizer.init(params), jnp.zeros((), jnp.int32))
     replay = filled_replay(after, jax.random.PRNGKey(1))
     learn = {
-        name: jax.jit(trainer._learn).lower(*args, replay, jax.random.PRNGKey(2)).compile()
+        name: jax.jit(trainer.learn).lower(*args, replay, jax.random.PRNGKey(2)).compile()
         for name, trainer in (("before", before), ("FrameConv", after))
     }
     losses = {name: float(f(*args, replay, jax.random.PRNGKey(3))[1]) for name, f in learn.items()}

@@ -1,6 +1,6 @@
 """Stable-Baselines3's DQN on the Gymnasium env against our trainer, on the CPU, in one run.
 
-    python3 -m mjx_peg.bench_gym [--env-steps 6144] [--eval-every 512] [--target-success 0.8] ...
+    mjx-peg bench gym [--env-steps 6144] [--eval-every 512] [--target-success 0.8] ...
 
 Both learners train on the same simplified task (`BENCH_CONFIG`: the learning test's config in
 tests/test_train.py: reach d <= 10 mm whatever the angle, 25 steps, 32x32 frames, gamma 0.8)
@@ -100,7 +100,7 @@ def paper_learning_reward(config, reward: float, wall_switch: bool) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class GymBenchArgs:
-    """Arguments of `python3 -m mjx_peg.bench_gym`."""
+    """Arguments of `mjx-peg bench gym`."""
 
     env_steps: int = 6144
     """Budget of env steps for each learner (all 16 envs together)."""
@@ -473,7 +473,7 @@ def format_report(report: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python3 -m mjx_peg.bench_gym [ARGS]` (see `--help`)."""
+    """`mjx-peg bench gym [ARGS]` (see `--help`)."""
     from mjx_peg.usage import parse_dataclass_args
 
     args = parse_dataclass_args(GymBenchArgs, sys.argv[1:] if argv is None else argv, prog="mjx-peg bench gym")

@@ -1,4 +1,4 @@
-"""`mjx-peg teleop bench`: the runtime's real-time factor and the policy's latency per decision.
+"""`mjx-peg bench runtime`: the runtime's real-time factor and the policy's latency per decision.
 
 Three measurements on this machine's CPU, each on the real runtime (MuJoCo C physics with
 contacts, the shared renderer on the `MjData`, the Q-network from a policy folder):
@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from mjx_peg.bench import host_cpu
+from benchmarks.env import host_cpu
 from mjx_peg.usage import ArgumentParser
 
 
@@ -98,7 +98,7 @@ def run_bench(
     from mjx_peg.scripted import SceneGeometry
     from teleop.autonomy import Mode
     from teleop.config import AutonomyConfig, SessionConfig, TrialConfig
-    from teleop.devices.scripted import ScriptedOperator
+    from teleop.operators.scripted import ScriptedOperator
     from teleop.runtime import Autopilot, RealTimePacer, Session, SimulatedClock
 
     clock = SimulatedClock()
@@ -257,10 +257,10 @@ def format_report(report: dict) -> str:
 
 
 def bench_main(argv: list[str]) -> int:
-    """`mjx-peg teleop bench [--checkpoint PATH] [--seconds S] [--realtime-seconds S] [--json PATH]`."""
+    """`mjx-peg bench runtime [--checkpoint PATH] [--seconds S] [--realtime-seconds S] [--json PATH]`."""
     import tempfile
 
-    parser = ArgumentParser(prog="mjx-peg teleop bench", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="mjx-peg bench runtime", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", help="policy folder; default: newest under checkpoints/, else fresh params")
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds of AUTO, as fast as possible")
     parser.add_argument("--realtime-seconds", type=float, default=5.0, help="seconds of AUTO paced to the wall clock")
@@ -283,7 +283,7 @@ def bench_main(argv: list[str]) -> int:
         policy = load_policy(path) if path else _fresh_policy(pathlib.Path(tmp))
         report = run_bench(policy, args.seconds, args.realtime_seconds, args.seed, sessions=args.sessions)
     report["policy_path"] = str(path) if path else None
-    report["command"] = "mjx-peg teleop bench " + " ".join(argv)
+    report["command"] = "mjx-peg bench runtime " + " ".join(argv)
     print(format_report(report))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

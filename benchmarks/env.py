@@ -1,4 +1,4 @@
-"""Benchmarks: `mjx-peg bench env` (env-steps/s of the full env step) and `bench train` (in `train.bench`).
+"""`mjx-peg bench env`: env-steps/s of the full env step, against MJX's own ray caster.
 
     mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]
 
@@ -16,7 +16,6 @@ from the physics.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import datetime
 import importlib.metadata
@@ -34,10 +33,10 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_peg.usage import ArgumentParser, UsageError
 from mjx_peg.config import INSTRUMENTS, EnvConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import geom_poses
+from mjx_peg.usage import ArgumentParser, UsageError
 
 OURS = "pure-jax"
 FULL_CAST = "full-cast"
@@ -114,8 +113,8 @@ def _parse_env_args(argv: list[str]) -> EnvBenchArgs:
 def mjx_ray_cast(env: PegTransferEnv, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
     """`jax.vmap(mjx.ray)` over the observation's rays: (P,) geom id (-1: none), (P,) distance."""
     renderer = env.renderer
-    origin = jnp.asarray(renderer._origin)  # (3,)
-    directions = jnp.asarray(renderer._directions)  # (P, 3)
+    origin = jnp.asarray(renderer.origin)  # (3,)
+    directions = jnp.asarray(renderer.directions)  # (P, 3)
 
     def one_ray(direction):
         dist, geom_id = mjx.ray(
@@ -126,32 +125,35 @@ def mjx_ray_cast(env: PegTransferEnv, data: mjx.Data) -> tuple[jax.Array, jax.Ar
     return jax.vmap(one_ray)(directions)
 
 
-def mjx_ray_env(env: PegTransferEnv) -> PegTransferEnv:
-    """A copy of `env` whose frames come from `mjx.ray`, shaded flat with the geoms' gray albedo.
+class MjxRayRenderer:
+    """An observation renderer whose rays are cast by `mjx.ray`, shaded flat with the geoms' gray albedo.
 
     The shading is our renderer's for a face-on surface (mjx.ray returns no normal); the
     frame pipeline (supersample average, uint8) is ours, so only the ray casting differs.
     """
-    cfg = env.config.render
-    renderer = env.renderer
 
-    def render(data):
+    def __init__(self, env: PegTransferEnv):
+        self.env = env
+
+    def frame(self, geom_xpos, geom_xmat) -> jax.Array:
+        """The observation frame of these geom poses, (image_size, image_size) uint8 (`Renderer.frame`)."""
+        env, cfg = self.env, self.env.config.render
+        data = env.base_data.replace(geom_xpos=geom_xpos, geom_xmat=geom_xmat)  # all mjx.ray reads
         geom_id, _ = mjx_ray_cast(env, data)
-        shade = renderer._shade(geom_id, jnp.ones(geom_id.shape))
+        shade = env.renderer.shade(geom_id, jnp.ones(geom_id.shape))
         s, n = cfg.supersample, cfg.image_size
         image = shade.reshape(n, s, n, s).mean(axis=(1, 3))
         return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
 
-    baseline = copy.copy(env)
-    baseline.render = render  # `_step` renders through `self.render`
-    return baseline
+
+def mjx_ray_env(env: PegTransferEnv) -> PegTransferEnv:
+    """`env` observed through `mjx.ray` (`MjxRayRenderer`)."""
+    return env.with_observation_renderer(MjxRayRenderer(env))
 
 
 def full_cast_env(env: PegTransferEnv) -> PegTransferEnv:
-    """A copy of `env` whose frames cast every observation ray at every moving geom (no windows)."""
-    full = copy.copy(env)
-    full.observation_renderer = env.renderer
-    return full
+    """`env` whose frames cast every observation ray at every moving geom (no windows)."""
+    return env.with_observation_renderer(env.renderer)
 
 
 def ray_agreement(env: PegTransferEnv, data: mjx.Data) -> dict:
@@ -187,7 +189,7 @@ def initial_states(env: PegTransferEnv, rng: jax.Array, num_envs: int, shapes: S
             return None
         return jnp.zeros((num_envs, *leaf.shape), leaf.dtype)
 
-    data = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)), env._base_data)
+    data = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)), env.base_data)
     return jax.tree.map(zeros, shapes).replace(
         data=data, truncated=jnp.ones(num_envs, bool), rng=jax.random.split(rng, num_envs)
     )
@@ -317,7 +319,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
     num_envs = args.num_envs or _DEFAULT_NUM_ENVS.get(backend, _DEFAULT_NUM_ENVS_ACCELERATOR)
     steps = args.steps or _DEFAULT_STEPS.get(backend, _DEFAULT_STEPS_ACCELERATOR)
     env = make_env(config)
-    variants = {OURS: env, FULL_CAST: full_cast_env(env), BASELINE: mjx_ray_env(env)}  # shallow copies
+    variants = {OURS: env, FULL_CAST: full_cast_env(env), BASELINE: mjx_ray_env(env)}
     variants = {name: variant for name, variant in variants.items() if name in args.renderers}
     shapes = jax.eval_shape(env.reset, jax.random.key(0))  # one State, traced once
     rc = config.render
@@ -337,7 +339,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             "contacts": config.contacts,
             "image_size": rc.image_size,
             "supersample": rc.supersample,
-            "rays_per_env": int(env.renderer._directions.shape[0]),
+            "rays_per_env": int(env.renderer.directions.shape[0]),
             "windowed_ray_tests_per_env": sum(w.rows * w.cols for w in env.observation_renderer.windows or ()),
             "frame_stack": rc.frame_stack,
         },
@@ -445,47 +447,3 @@ def env_main(argv: list[str]) -> int:
         json_path.write_text(json.dumps(report, indent=2) + "\n")
         print(f"wrote {json_path}")
     return 1 if any("error" in r for r in report["results"]) else 0
-
-
-_USAGE = """usage: mjx-peg bench BENCHMARK [OPTIONS]   (mjx-peg bench BENCHMARK --help)
-
-benchmarks:
-  env       env steps/s of the batched env step, per batch size
-  train     wall-clock and env steps of a training run to a target success
-  memory    bytes per env and per transition; the largest run that fits
-  gym       Stable-Baselines3's DQN against ours on the Gymnasium env
-  learner   gradient steps/s per network variant"""
-
-
-def main(argv: list[str]) -> int:
-    """benchmarks: `bench env|train|memory|gym|learner`
-
-    `mjx-peg bench BENCHMARK ...`: dispatches to a benchmark.
-    """
-    if not argv:
-        raise UsageError(_USAGE)
-    if argv[0] in ("-h", "--help"):
-        print(_USAGE)
-        return 0
-    name, rest = argv[0], argv[1:]
-    if name == "env":
-        return env_main(rest)
-    if name == "train":
-        from train.bench import main as train_bench_main
-
-        return train_bench_main(rest)
-    if name == "memory":
-        from train.bench_memory import main as memory_bench_main
-
-        return memory_bench_main(rest)
-    if name == "gym":
-        from mjx_peg.bench_gym import main as gym_bench_main
-
-        return gym_bench_main(rest)
-    if name == "learner":
-        from train.bench_learner import main as learner_bench_main
-
-        return learner_bench_main(rest)
-    raise UsageError(
-        f"unknown benchmark {name!r}; choose env, train, memory, gym or learner (see mjx-peg bench --help)"
-    )

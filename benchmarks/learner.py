@@ -1,6 +1,6 @@
 """`mjx-peg bench learner`: gradient steps per second of the Q-network's variants.
 
-Times `Trainer._learn`, the epoch's scan of `updates_per_epoch` Double DQN gradient steps,
+Times `Trainer.learn`, the epoch's scan of `updates_per_epoch` Double DQN gradient steps,
 exactly as an epoch runs it, on a full replay buffer of random frames, for each compute dtype
 and convolution implementation asked for (`NetworkConfig.dtype`, `NetworkConfig.conv_impl`).
 Each variant is compiled first; the figure is the median of `repeats` timed calls. It also
@@ -64,7 +64,7 @@ def time_learner(config: TrainConfig, repeats: int) -> dict:
     args = (params, params, trainer.optimizer.init(params), jnp.zeros((), jnp.int32))
     replay = filled_replay(trainer, jax.random.PRNGKey(1))
     tick = time.perf_counter()
-    learn = jax.jit(trainer._learn).lower(*args, replay, jax.random.PRNGKey(2)).compile()
+    learn = jax.jit(trainer.learn).lower(*args, replay, jax.random.PRNGKey(2)).compile()
     compile_s = time.perf_counter() - tick
     jax.block_until_ready(learn(*args, replay, jax.random.PRNGKey(3)))
     seconds = []

@@ -124,12 +124,8 @@ def epoch_bytes(config: TrainConfig) -> dict:
     from train.loop import Trainer
 
     trainer = Trainer(config, devices=jax.devices()[:1])
-    rng = jax.random.PRNGKey(0)
-    shapes = jax.eval_shape(trainer._init, rng)
-    halves = {
-        name: ProgramBytes.of(trainer._jit_half(half, shapes).lower(shapes).compile())
-        for name, half in (("collect", trainer._collect_fn), ("learn", trainer._learn_fn))
-    }
+    shapes = trainer.initial_shapes()
+    halves = {name: ProgramBytes.of(lowered.compile()) for name, lowered in trainer.lower_epoch(shapes).items()}
     program = max(halves.values(), key=lambda bytes_: bytes_.peak)
     replay_bytes = tree_bytes(shapes.replay)
     return {
