@@ -38,16 +38,23 @@ def parse_dataclass_args(cls, argv: list[str], *, prog: str, description: str | 
 
 
 def _boxed_message(text: str) -> str:
-    """The message inside tyro's error box (its title row, then the message; drawn in Unicode
-    or ASCII, depending on the stream)."""
-    rows = [line.strip().strip("│|╭╮╰╯+").strip("─- ") for line in text.splitlines()]
-    rows = [row for row in rows if row and not row.startswith(("For full helptext", "mjx-peg ", "python3 -m "))]
-    if len(rows) < 2:
+    """The message inside tyro's error box (its title row, then the message, wrapped over as
+    many rows as it needs, up to the box's rule; drawn in Unicode or ASCII, depending on the
+    stream)."""
+    rows = [line.strip().strip("│|╭╮╰╯+").strip() for line in text.splitlines()]
+    has_text = [bool(row.strip("─- ")) for row in rows]
+    if sum(has_text) < 2:
         return text.strip() or "bad arguments"
-    message = rows[1]  # rows[0] is the box's title
-    if message.endswith(":") and len(rows) > 2:  # "Missing from ...:" then what is missing
-        message = f"{message} {rows[2]}"
-    return message
+    title = has_text.index(True)  # the box's top edge carries its title
+    message = []
+    for row, text_row in zip(rows[title + 1 :], has_text[title + 1 :], strict=True):
+        if message and not text_row:  # the rule under the message
+            break
+        if text_row and row.startswith(("For full helptext", "mjx-peg ", "python3 -m ")):
+            break
+        if text_row:
+            message.append(row)
+    return " ".join(message) or text.strip()
 
 
 def os_error_line(error: OSError) -> str:
