@@ -10,7 +10,7 @@ import pytest
 
 from mjx_peg import paper_reward
 from train.config import PRESETS
-from train.loop import Trainer
+from train.ddqn import DDQN
 from train.losses import ddqn_loss, double_q_target, double_q_td_error, learning_rewards
 from train.replay import Batch
 
@@ -122,7 +122,7 @@ def test_all_masked_batch_has_zero_loss():
 
 
 # ------------------------------------------------------------------------------------
-# Trainer._loss with a rigged network: a Q table indexed by the observation's first pixel
+# DDQN.loss with a rigged network: a Q table indexed by the observation's first pixel
 # ------------------------------------------------------------------------------------
 class TableNetwork:
     """Q(s) = params["q"][s[..., 0, 0, 0]]: a fixed table per observation id."""
@@ -163,7 +163,7 @@ def test_trainer_loss_with_a_rigged_network():
         aux=jnp.zeros((4, 0)),  # the tiny preset has no auxiliary loss
     )
     key = jax.random.PRNGKey(0)  # the tiny preset augments nothing: the key changes nothing
-    loss, q_mean = Trainer._loss(rigged, {"q": online}, {"q": target}, batch, key)
+    loss, q_mean = DDQN.loss(rigged, {"q": online}, {"q": target}, batch, key)
     td = np.array(
         [
             1.0 + 0.9 * 1.5 - 2.0,  # the target's value of the online argmax 1
@@ -176,9 +176,7 @@ def test_trainer_loss_with_a_rigged_network():
 
     # The gradient reaches only Q(s, a) of unmasked transitions: the online net's values at s'
     # choose the action but are not trained, and the target net gets no gradient at all.
-    grads = jax.grad(lambda p, t: Trainer._loss(rigged, p, t, batch, key)[0], argnums=(0, 1))(
-        {"q": online}, {"q": target}
-    )
+    grads = jax.grad(lambda p, t: DDQN.loss(rigged, p, t, batch, key)[0], argnums=(0, 1))({"q": online}, {"q": target})
     expected = np.zeros((8, 3))
     for row, action, error in ((0, 2, td[0]), (1, 1, td[1]), (3, 2, td[2])):
         expected[row, action] = -error / 3  # d huber / d q = -td where |td| < delta; 3 unmasked

@@ -20,7 +20,7 @@ def test_an_evaluation_due_while_compiling_runs_later_on_its_own_params(tiny_con
         state, _ = trainer.epoch(state)
     params_at_2 = jax.device_get(state.params)
     compiling = concurrent.futures.Future()
-    trainer._pending_evaluate[n] = compiling  # as `compile` leaves it: still compiling
+    trainer.evaluator.pending[n] = compiling  # as `compile` leaves it: still compiling
     lines = []
     log = RunLog(tmp_path)
     try:
@@ -31,14 +31,14 @@ def test_an_evaluation_due_while_compiling_runs_later_on_its_own_params(tiny_con
         state, _ = trainer.epoch(state)  # the epoch donates the state; the waiting evaluation kept a copy
         evaluations.run_ready()
         assert lines == [] and (tmp_path / "eval.jsonl").read_text() == ""
-        compiling.set_result(trainer._evaluate.get(n) or trainer._jit_evaluate(n))
+        compiling.set_result(trainer.evaluator.compiled.get(n) or trainer.evaluator.jitted(n))
         assert not trainer.evaluation_compiling()
         evaluations.run_ready()
         assert len(lines) == 1
         # At the run's last epoch an evaluation never waits.
         evaluations.due(state, loss=0.4, epsilon=0.2, rate=100.0, last_epoch=3)
     finally:
-        trainer._pending_evaluate.pop(n, None)
+        trainer.evaluator.pending.pop(n, None)
         log.close()
     records = [json.loads(line) for line in (tmp_path / "eval.jsonl").read_text().splitlines()]
     assert [(r["epoch"], r["loss"], r["epsilon"]) for r in records] == [(2, 0.5, 0.25), (3, 0.4, 0.2)]

@@ -25,7 +25,8 @@ from mjx_peg import cli
 from mjx_peg.config import EnvConfig, RenderConfig
 from train.checkpoint import RunCheckpoints, config_to_dict, load_policy
 from train.config import NetworkConfig, TrainConfig
-from train.loop import Trainer, random_policy_success
+from train.evaluation import random_policy_success
+from train.loop import Trainer
 from train.run import TrainingError, run_training
 
 
@@ -70,17 +71,19 @@ def test_target_is_not_copied_before_target_period(tiny_config, tiny_history):
 
 @pytest.mark.parametrize("target_update", ["hard", "polyak"])
 def test_target_update_counts_gradient_steps(tiny_config, tiny_history, target_update):
-    """`_update` with target_period=2: copied on every second gradient step; Polyak otherwise."""
+    """`DDQN.update` with target_period=2: copied on every second gradient step; Polyak otherwise."""
     cfg = dataclasses.replace(tiny_config, target_period=2, target_update=target_update, polyak_tau=0.25)
     trainer = Trainer(cfg)
-    update = jax.jit(trainer._update)
+    update = jax.jit(trainer.algorithm.update)
+    sample = jax.jit(trainer.replay.sample, static_argnums=2)
     start = tiny_history["states"][2]  # a replay with transitions, params != target
-    carry = (start.params, start.target_params, start.opt_state, start.rng, start.grad_steps, start.replay)
+    learner = start.learner
     assert int(start.grad_steps) == 2
     for step in (3, 4, 5, 6):
-        params, target, *_ = carry
-        carry, (loss, _) = update(carry, None)
-        new_params, new_target, _, _, grad_steps, _ = jax.device_get(carry)
+        params, target = learner.params, learner.target_params
+        batch = sample(start.replay, jax.random.PRNGKey(step), cfg.batch_size)
+        learner, (loss, _) = update(learner, batch, jax.random.PRNGKey(100 + step))
+        new_params, new_target, grad_steps = jax.device_get((learner.params, learner.target_params, learner.grad_steps))
         assert int(grad_steps) == step and np.isfinite(loss)
         assert not tree_equal(new_params, params)
         if target_update == "hard":

@@ -30,8 +30,8 @@ class NetworkConfig:
     """How a convolution is computed: "direct"; "space_to_depth" (the input's stride x stride
     blocks become channels and the convolution runs at stride 1; where the stride does not
     divide the kernel, "direct" is used); or "im2col" (the kernel's k x k strided slices of the
-    input side by side, then one matrix product: 10 to 20 times faster than "direct" for a
-    gradient step on XLA's CPU backend). The same function and parameters in all three."""
+    input side by side, then one matrix product, which XLA's CPU backend runs faster than its
+    convolutions). The same function and parameters in all three."""
     layer_norm: bool = False
     """LayerNorm after each convolution (over its whole feature map) and after the dense layer,
     before their ReLUs (as PQN's Q-networks)."""
@@ -193,11 +193,9 @@ class TrainConfig:
 
 
 PRESETS: dict[str, TrainConfig] = {
-    # The README's main command, sized for a 2-core CPU (12 to 14 minutes on ours): 64x64 frames
-    # on the kinematic instrument, a network whose convolutions run as matrix products ("im2col":
-    # a gradient step of 64 takes about 31 ms on two cores, 166 ms as XLA's convolutions) with a
-    # dueling head, 3-step returns, the auxiliary loss, DrQ's shift of 4 pixels and a success
-    # bonus of 100. The learner ablation of 2026-12-22 (docs/benchmarks.md) chose each of these.
+    # The README's main command, sized for a 2-core CPU: 64x64 frames on the kinematic
+    # instrument, a network whose convolutions run as matrix products ("im2col") with a dueling
+    # head, 3-step returns, the auxiliary loss, DrQ's shift of 4 pixels and a success bonus of 100.
     "cpu": TrainConfig(
         env=EnvConfig(render=RenderConfig(image_size=64, supersample=2), instrument="kinematic"),
         network=NetworkConfig(
@@ -228,13 +226,10 @@ PRESETS: dict[str, TrainConfig] = {
     ),
     # One GPU at scale: the cpu preset's learner (dueling head, 3-step returns, the auxiliary
     # loss, DrQ's shift of 4, a success bonus of 100, Adam at 1e-3) on 4096 envs x 4 steps of
-    # the kinematic instrument, 512 gradient steps of 1024 per epoch. The sweep of 2026-12-22
-    # (docs/benchmarks.md, "GPU preset sweep"): 95% greedy success at 328k env steps (both
-    # seeds), where the preset before it was at 79% after 655k.
+    # the kinematic instrument, 512 gradient steps of 1024 per epoch, with mixed precision and
+    # space-to-depth convolutions.
     "gpu": TrainConfig(
         env=EnvConfig(instrument="kinematic"),
-        # Mixed precision and space-to-depth convolutions: 0.752 against 1.383 ms per gradient
-        # step on one H100 (docs/benchmarks.md, `bench learner`).
         network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth", dueling=True),
         num_envs=4096,
         rollout_steps=4,

@@ -17,11 +17,11 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
+from mjx_peg import make_env
 from mjx_peg.renderer import geom_poses
 from train.checkpoint import Policy
-from train.config import TrainConfig
+from train.evaluation import Evaluator, random_policy_success
 from train.logs import eval_summary
-from train.loop import Trainer, random_policy_success
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,13 +36,10 @@ class Evaluation:
     seed: int
 
 
-def evaluation_trainer(policy: Policy, **env_overrides) -> Trainer:
-    """A one-device Trainer for the policy's env and network (only its evaluation is used)."""
-    env = dataclasses.replace(policy.env_config, **env_overrides) if env_overrides else policy.env_config
-    config = TrainConfig(
-        env=env, network=policy.network_config, num_envs=1, buffer_size=64, batch_size=1, learning_starts=0
-    )
-    return Trainer(config, devices=[jax.local_devices()[0]])
+def policy_evaluator(policy: Policy, **env_overrides) -> Evaluator:
+    """The evaluations of the policy's network on its env (with `env_overrides`), on the default device."""
+    env = make_env(dataclasses.replace(policy.env_config, **env_overrides) if env_overrides else policy.env_config)
+    return Evaluator(env, policy.network.apply)
 
 
 def evaluate_policy(
@@ -64,15 +61,15 @@ def evaluate_policy(
         report(name, time.perf_counter() - tick)
         return value
 
-    trainer = evaluation_trainer(policy)
+    evaluator = policy_evaluator(policy)
     result = phase(
         f"greedy policy: compiling and running {episodes} episodes",
-        lambda: trainer.evaluate(policy.params, seed=seed, num_episodes=episodes),
+        lambda: evaluator.evaluate(policy.params, seed=seed, num_episodes=episodes),
     )
     summary = eval_summary(result, policy.env_config.start_positions)
     baseline = phase(
         f"random policy: {episodes} episodes",
-        lambda: random_policy_success(trainer, seed, episodes, params=policy.params),
+        lambda: random_policy_success(evaluator, seed, episodes, params=policy.params),
     )
     return Evaluation(summary=summary, random_success=baseline, episodes=episodes, seed=seed)
 
@@ -97,7 +94,7 @@ def final_frames(policy: Policy, seed: int = 0, positions: tuple[int, ...] | Non
     positions = positions or policy.env_config.start_positions
     frames = []
     for position in positions:
-        env = evaluation_trainer(policy, start_positions=(position,)).env
+        env = make_env(dataclasses.replace(policy.env_config, start_positions=(position,)))
         step = jax.jit(lambda state, env=env: env.step(state, policy.act(state.obs[None])[0].astype(np.int32)))
         state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
         while not bool(state.done):

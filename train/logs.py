@@ -11,10 +11,24 @@ from __future__ import annotations
 import csv
 import json
 import pathlib
+from typing import NamedTuple
 
 import numpy as np
 
 EPISODE_FIELDS = ("episode", "epoch", "env_step", "env", "return", "length", "success", "position")
+
+
+class Episode(NamedTuple):
+    """A finished training episode: a row of episodes.csv, in the order of `EPISODE_FIELDS`."""
+
+    episode: int
+    epoch: int
+    env_step: int  # the env steps of the run (all envs together) when it ended
+    env: int
+    episode_return: float  # Eq. 1's ("return")
+    length: int
+    success: int  # 0 or 1
+    position: int
 
 
 class RunLog:
@@ -46,22 +60,22 @@ class RunLog:
         self.eval_path.write_text("".join(line + "\n" for line in evals))
         return len(rows)
 
-    def episodes(self, epoch: int, first_env_step: int, num_envs: int, log) -> list[tuple]:
+    def episodes(self, epoch: int, first_env_step: int, num_envs: int, log) -> list[Episode]:
         """Writes the episodes an epoch finished; returns their rows."""
         finished = np.asarray(log.finished)  # (rollout_steps, num_envs)
         steps, envs = np.nonzero(finished)
         rows = []
         for t, e in zip(steps, envs, strict=True):
             rows.append(
-                (
-                    self.num_episodes,
-                    epoch,
-                    first_env_step + (int(t) + 1) * num_envs,
-                    int(e),
-                    float(np.asarray(log.episode_return)[t, e]),
-                    int(np.asarray(log.episode_length)[t, e]),
-                    int(bool(np.asarray(log.success)[t, e])),
-                    int(np.asarray(log.position)[t, e]),
+                Episode(
+                    episode=self.num_episodes,
+                    epoch=epoch,
+                    env_step=first_env_step + (int(t) + 1) * num_envs,
+                    env=int(e),
+                    episode_return=float(np.asarray(log.episode_return)[t, e]),
+                    length=int(np.asarray(log.episode_length)[t, e]),
+                    success=int(bool(np.asarray(log.success)[t, e])),
+                    position=int(np.asarray(log.position)[t, e]),
                 )
             )
             self.num_episodes += 1

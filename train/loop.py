@@ -1,134 +1,190 @@
-"""The training loop: jitted epochs of batched rollouts and Double DQN updates.
+"""The training machinery: jitted epochs of batched rollouts and an algorithm's updates.
 
-`Trainer(config)` builds the pure functions; `init(key) -> TrainState` and
+`Trainer(config)` builds the pure functions around an algorithm (`train.algorithm`: Double
+DQN, `train.ddqn.DDQN`, unless another is given); `init(key) -> TrainState` and
 `epoch(TrainState) -> (TrainState, EpochLog)` never return to Python inside an epoch: the
 rollout is a `lax.scan` over env steps, the updates a `lax.scan` over gradient steps, and
-epsilon and the target update live in the graph. The epoch is two compiled programs, the
+epsilon and the algorithm's update live in the graph. The epoch is two compiled programs, the
 rollout and the updates, which XLA compiles in parallel. Envs, their replay columns and the
-batch are sharded over all devices along the env axis (every process's, after `jax.distributed.initialize`);
-the networks are replicated, and the loss, a mean over the sharded batch, makes XLA average the
+batch are sharded over all devices along the env axis (`train.sharding`); the learner's state
+is replicated, and a loss that is a mean over the sharded batch makes XLA average the
 gradients across devices. `Trainer.to_host` brings sharded results to every process.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
-import functools
+import dataclasses
 import time
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-import optax
-from flax import struct
-from jax._src import distributed as jax_distributed  # the coordination client: no public barrier
-from jax.experimental import multihost_utils
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mjx_peg import make_env
 from mjx_peg.env import State
-from train.augment import random_shift
-from train.auxiliary import AUX_SIZE, auxiliary_targets
+from train.algorithm import Algorithm
+from train.auxiliary import auxiliary_targets
 from train.config import TrainConfig
-from train.losses import ddqn_loss, learning_rewards
-from train.networks import QNetwork
+from train.ddqn import DDQN
+from train.evaluation import EvalResult, Evaluator
+from train.losses import learning_rewards
 from train.replay import FrameReplay, Item, ReplayState
+from train.sharding import barrier, data_mesh, ready_everywhere, split_along, to_host
 
 
-@struct.dataclass
-class TrainState:
-    params: dict
-    target_params: dict
-    opt_state: optax.OptState
+class _ReadsThrough:
+    """A dataclass whose field named `_through` lends it its fields: `x.name` is
+    `x.<_through>.name` where `x` has no `name`, and `x.replace(name=...)` replaces it there."""
+
+    _through: ClassVar[str]
+
+    def __getattr__(self, name: str):
+        inner = self.__dict__.get(self._through)  # absent while copy and pickle rebuild the object
+        if inner is None or name.startswith("_"):
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return getattr(inner, name)
+
+    def replace(self, **updates):
+        """A copy with `updates` (fields of its own or of the field it reads through)."""
+        inner = {name: updates.pop(name) for name in list(updates) if name not in self.__dataclass_fields__}
+        if inner:
+            updates[self._through] = dataclasses.replace(getattr(self, self._through), **inner)
+        return dataclasses.replace(self, **updates)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class TrainState(_ReadsThrough):
+    """The whole training state; the learner's fields read as its own (`state.params`)."""
+
+    learner: Any  # the algorithm's state (`Algorithm.init`), e.g. `train.ddqn.DDQNState`
     env_state: State  # batched over num_envs
     replay: ReplayState
     episode_return: jax.Array  # (num_envs,) return so far of each env's current episode
     rng: jax.Array  # uint32 (2,)
     env_steps: jax.Array  # int32, all envs together
-    grad_steps: jax.Array  # int32
     epoch: jax.Array  # int32, epochs completed
+    _through: ClassVar[str] = "learner"
 
 
-@struct.dataclass
-class EpochLog:
-    """What an epoch reports; per-step arrays are (rollout_steps, num_envs)."""
+class RolloutLog(NamedTuple):
+    """What each rollout step reports, per env."""
 
     finished: jax.Array  # an episode ended at this step
     episode_return: jax.Array  # its return (Eq. 1 units), valid where finished
     episode_length: jax.Array
     success: jax.Array
     position: jax.Array
-    loss: jax.Array  # mean loss of the epoch's gradient steps (nan before learning starts)
-    q_mean: jax.Array
-    epsilon: jax.Array
+
+
+class LearnLog(NamedTuple):
+    """What the epoch's gradient steps report."""
+
+    metrics: NamedTuple  # the algorithm's update metrics, each the mean of the epoch's gradient steps
+    epsilon: jax.Array  # the rollout's at the epoch's last env step
     learning: jax.Array  # gradient steps ran this epoch
 
 
-@struct.dataclass
-class EvalResult:
-    """Per-episode results of a greedy evaluation, each (num_episodes,)."""
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class EpochLog(_ReadsThrough):
+    """What an epoch reports; per-step arrays are (rollout_steps, num_envs). The metrics read
+    as its own fields (`log.loss`)."""
 
+    finished: jax.Array  # an episode ended at this step
+    episode_return: jax.Array  # its return (Eq. 1 units), valid where finished
+    episode_length: jax.Array
     success: jax.Array
-    length: jax.Array
-    episode_return: jax.Array
-    final_distance_mm: jax.Array
-    final_angle_deg: jax.Array
     position: jax.Array
-    looped: jax.Array  # the episode's last setpoint repeats one of the LOOP_WINDOW before it
+    metrics: NamedTuple  # the algorithm's (DDQN: loss, q_mean), means over the epoch's gradient steps (nan: none ran)
+    epsilon: jax.Array
+    learning: jax.Array  # gradient steps ran this epoch
+    _through: ClassVar[str] = "metrics"
+
+
+class _Rollout(NamedTuple):
+    """The carry of the rollout's scan over env steps."""
+
+    env_state: State
+    replay: ReplayState
+    episode_return: jax.Array
+    rng: jax.Array
+    env_steps: jax.Array
+    params: Any  # the acting policy's
+
+
+class _Updates(NamedTuple):
+    """The carry of the scan over gradient steps."""
+
+    learner: Any
+    replay: ReplayState
+    rng: jax.Array
 
 
 class Trainer:
-    """Double DQN on batched MJX envs; see the module docstring."""
+    """An algorithm (Double DQN by default) trained on batched MJX envs; see the module docstring."""
 
-    def __init__(self, config: TrainConfig, devices=None):
+    def __init__(self, config: TrainConfig, devices=None, algorithm: Algorithm | None = None):
         self.config = config
         self.env = make_env(config.env)
-        self.aux_size = AUX_SIZE if config.aux_weight > 0 else 0
-        self.network = QNetwork(config.network, self.env.num_actions, aux_outputs=self.aux_size)
+        if algorithm is None:
+            algorithm = DDQN.from_config(config, self.env.num_actions, self.env.observation_shape)
+        self.algorithm = algorithm
         devices = list(devices if devices is not None else jax.devices())
         if config.num_envs % len(devices):
             raise ValueError(f"num_envs: {config.num_envs} is not divisible by the {len(devices)} devices")
         if config.batch_size % len(devices):
             raise ValueError(f"batch_size: {config.batch_size} is not divisible by the {len(devices)} devices")
-        self.mesh = Mesh(np.array(devices), ("data",))
-        render = config.env.render
+        self.mesh = data_mesh(devices)
+        *frame_shape, frame_stack = self.env.observation_shape
         self.replay = FrameReplay(
             capacity=config.buffer_size,
             num_envs=config.num_envs,
-            frame_shape=(render.image_size, render.image_size),
-            frame_stack=render.frame_stack,
+            frame_shape=tuple(frame_shape),
+            frame_stack=frame_stack,
             n_step=config.n_step,
             gamma=config.gamma,
             aux_size=self.aux_size,
         )
-        self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate))
-        self.epsilon = optax.linear_schedule(config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps)
+        self.evaluator = Evaluator(self.env, algorithm.action_values, self.mesh)
+        """The greedy evaluations (`train.evaluation`), on the trainer's devices."""
         self._init_compiled = None
         self._collect = None  # the epoch's two compiled halves
         self._learn_half = None
-        self._evaluate = {}  # num_episodes -> jitted evaluation
-        self._pending_evaluate = {}  # num_episodes -> future of its compilation (compile ahead)
+
+    @property
+    def aux_size(self) -> int:
+        return self.algorithm.aux_size
+
+    @property
+    def epsilon(self):
+        """The rollout's exploration rate after so many env steps (the algorithm's)."""
+        return self.algorithm.epsilon
+
+    @property
+    def network(self):
+        """The algorithm's network (Double DQN's Q-network)."""
+        return self.algorithm.network
+
+    @property
+    def optimizer(self):
+        """The algorithm's optimizer (Double DQN's)."""
+        return self.algorithm.optimizer
 
     # ---------------------------------------------------------------------------------
     # Sharding
     # ---------------------------------------------------------------------------------
-    @staticmethod
-    def to_host(tree):
-        """A pytree of (possibly sharded, possibly other processes') arrays as numpy, on every process."""
-        return jax.tree.map(lambda x: np.asarray(multihost_utils.process_allgather(x, tiled=True)), tree)
+    to_host = staticmethod(to_host)
 
     def _sharding(self, axis: int | None):
-        if axis is None:
-            return NamedSharding(self.mesh, PartitionSpec())
-        return NamedSharding(self.mesh, PartitionSpec(*([None] * axis), "data"))
+        return split_along(self.mesh, axis)
 
     def state_shardings(self, state: TrainState):
         """Env-axis sharding for envs and replay, replication for everything else."""
         replicated = self._sharding(None)
         return TrainState(
-            params=jax.tree.map(lambda _: replicated, state.params),
-            target_params=jax.tree.map(lambda _: replicated, state.target_params),
-            opt_state=jax.tree.map(lambda _: replicated, state.opt_state),
+            learner=jax.tree.map(lambda _: replicated, state.learner),
             env_state=jax.tree.map(lambda _: self._sharding(0), state.env_state),
             replay=ReplayState(
                 items=jax.tree.map(lambda _: self._sharding(1), state.replay.items),
@@ -138,7 +194,6 @@ class Trainer:
             episode_return=self._sharding(0),
             rng=replicated,
             env_steps=replicated,
-            grad_steps=replicated,
             epoch=replicated,
         )
 
@@ -154,19 +209,15 @@ class Trainer:
     # ---------------------------------------------------------------------------------
     def _init(self, rng):
         cfg = self.config
-        rng, k_net, k_env = jax.random.split(rng, 3)
+        rng, k_learner, k_env = jax.random.split(rng, 3)
         env_state = self.env.batch_reset(k_env, cfg.num_envs)
-        params = self.network.init(k_net, env_state.obs[:1], with_aux=self.aux_size > 0)
         return TrainState(
-            params=params,
-            target_params=params,
-            opt_state=self.optimizer.init(params),
+            learner=self.algorithm.init(k_learner),
             env_state=env_state,
             replay=self.replay.init(),
             episode_return=jnp.zeros(cfg.num_envs),
             rng=rng,
             env_steps=jnp.zeros((), jnp.int32),
-            grad_steps=jnp.zeros((), jnp.int32),
             epoch=jnp.zeros((), jnp.int32),
         )
 
@@ -175,7 +226,7 @@ class Trainer:
         rng = jax.random.PRNGKey(self.config.seed if seed is None else seed)
         if self._init_compiled is None:
             jitted = self._jit_init(jax.eval_shape(self._init, rng))
-            self._init_compiled = _ready_everywhere(jitted, "init", rng)
+            self._init_compiled = ready_everywhere(jitted, "init", rng)
         return self._init_compiled(rng)
 
     def initial_shapes(self) -> TrainState:
@@ -195,9 +246,6 @@ class Trainer:
         its `memory_analysis()` or its cost."""
         halves = {"collect": self._collect_fn, "learn": self._learn_fn}
         return {name: self._jit_half(half, state).lower(state) for name, half in halves.items()}
-
-    def _jit_evaluate(self, num_episodes: int):
-        return jax.jit(functools.partial(self._evaluate_fn, num_episodes=num_episodes))
 
     def compile(self, eval_episodes: int | None = None, workers: int = 4) -> dict[str, float]:
         """Compiles `init`, the epoch's two halves and `evaluate` ahead of time, up to `workers` at once.
@@ -238,24 +286,23 @@ class Trainer:
         lower_and_submit("learn", lambda: self._jit_half(self._learn_fn, shapes).lower(abstract))
         lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))
         epsilon = jax.ShapeDtypeStruct((), jnp.float32)
-        lower_and_submit(evaluate_name, lambda: self._jit_evaluate(eval_episodes).lower(abstract.params, rng, epsilon))
+        evaluate = self.evaluator.jitted(eval_episodes)
+        lower_and_submit(evaluate_name, lambda: evaluate.lower(abstract.learner.params, rng, epsilon))
         pool.shutdown(wait=False)
         self._init_compiled = futures["init"].result()
         self._collect = futures["collect"].result()
         self._learn_half = futures["learn"].result()
-        self._pending_evaluate[eval_episodes] = futures[evaluate_name]
-        _barrier("compiled ahead")
+        self.evaluator.pending[eval_episodes] = futures[evaluate_name]
+        barrier("compiled ahead")
         return seconds
 
-    def _rollout_step(self, carry, _):
-        state, replay, episode_return, rng, env_steps, params = carry
-        rng, k_random, k_explore = jax.random.split(rng, 3)
+    def _rollout_step(self, carry: _Rollout, _) -> tuple[_Rollout, RolloutLog]:
+        state = carry.env_state
+        keys = jax.random.split(carry.rng, 3)
+        rng, act_keys = keys[0], keys[1:]
         num_envs = self.config.num_envs
-        q = self.network.apply(params, state.obs)  # (num_envs, num_actions)
-        epsilon = self.epsilon(env_steps)
-        random_actions = jax.random.randint(k_random, (num_envs,), 0, self.env.num_actions)
-        explore = jax.random.uniform(k_explore, (num_envs,)) < epsilon
-        actions = jnp.where(explore, random_actions, jnp.argmax(q, axis=-1)).astype(jnp.int32)
+        epsilon = self.algorithm.epsilon(carry.env_steps)
+        actions = self.algorithm.act(carry.params, state.obs, act_keys, epsilon)
         next_state = jax.vmap(self.env.step)(state, actions)
         wall_switch = (next_state.grasp_side != state.grasp_side) & (
             next_state.distance_mm <= self.config.env.d_threshold_mm
@@ -277,230 +324,91 @@ class Trainer:
             is_reset=state.done,
             aux=auxiliary_targets(self.env, state) if self.aux_size else jnp.zeros((num_envs, 0), jnp.float32),
         )
-        replay = self.replay.add(replay, item)
-        episode_return = jnp.where(state.done, 0.0, episode_return) + next_state.reward
-        log = dict(
+        replay = self.replay.add(carry.replay, item)
+        episode_return = jnp.where(state.done, 0.0, carry.episode_return) + next_state.reward
+        log = RolloutLog(
             finished=next_state.done,
             episode_return=episode_return,
             episode_length=next_state.step_count,
             success=next_state.terminated,
             position=next_state.position,
         )
-        carry = (next_state, replay, episode_return, rng, env_steps + num_envs, params)
-        return carry, log
+        return _Rollout(next_state, replay, episode_return, rng, carry.env_steps + num_envs, carry.params), log
 
-    def _loss(self, params, target_params, batch, rng):
-        cfg = self.config
-        k_obs, k_next = jax.random.split(rng)
-        obs = random_shift(k_obs, batch.obs, cfg.augment_pad)
-        next_obs = random_shift(k_next, batch.next_obs, cfg.augment_pad)
-        if self.aux_size:
-            q, aux = self.network.apply(params, obs, with_aux=True)
-        else:
-            q, aux = self.network.apply(params, obs), None
-        q_next_online = jax.lax.stop_gradient(self.network.apply(params, next_obs))
-        q_next_target = self.network.apply(target_params, next_obs)
-        loss, _ = ddqn_loss(
-            q,
-            batch.action,
-            batch.reward,
-            batch.discount,  # gamma ** steps (1 - terminated): the n-step bootstrap's weight
-            q_next_online,
-            q_next_target,
-            batch.valid.astype(jnp.float32),
-            cfg.huber_delta,
-        )
-        if aux is not None:  # the auxiliary regression, over the same (valid) transitions
-            weights = batch.valid.astype(jnp.float32)
-            squared = jnp.mean(jnp.square(aux - batch.aux), axis=-1)
-            loss = loss + cfg.aux_weight * jnp.sum(squared * weights) / jnp.maximum(jnp.sum(weights), 1.0)
-        return loss, jnp.mean(q)
-
-    def _update(self, carry, _):
-        cfg = self.config
-        params, target_params, opt_state, rng, grad_steps, replay = carry
-        rng, k_sample, k_augment = jax.random.split(rng, 3)
-        batch = self.replay.sample(replay, k_sample, cfg.batch_size)
+    def _gradient_step(self, carry: _Updates, _):
+        """One gradient step of the algorithm on a batch sampled from the replay."""
+        rng, k_sample, k_update = jax.random.split(carry.rng, 3)
+        batch = self.replay.sample(carry.replay, k_sample, self.config.batch_size)
         batch = jax.lax.with_sharding_constraint(batch, jax.tree.map(lambda _: self._sharding(0), batch))
-        (loss, q_mean), grads = jax.value_and_grad(self._loss, has_aux=True)(params, target_params, batch, k_augment)
-        updates, opt_state = self.optimizer.update(grads, opt_state, params)
-        params = optax.apply_updates(params, updates)
-        grad_steps = grad_steps + 1
-        if cfg.target_update == "hard":
-            target_params = optax.periodic_update(params, target_params, grad_steps, cfg.target_period)
-        else:
-            target_params = optax.incremental_update(params, target_params, cfg.polyak_tau)
-        return (params, target_params, opt_state, rng, grad_steps, replay), (loss, q_mean)
+        learner, metrics = self.algorithm.update(carry.learner, batch, k_update)
+        return carry._replace(learner=learner, rng=rng), metrics
 
-    def learn(self, params, target_params, opt_state, grad_steps, replay: ReplayState, rng):
+    def learn(self, learner, replay: ReplayState, rng):
         """An epoch's `updates_per_epoch` gradient steps on batches sampled from `replay`:
-        `((params, target_params, opt_state, grad_steps), mean loss, mean Q)` (pure; what the
-        epoch's second half runs once the replay can feed it)."""
-        carry = (params, target_params, opt_state, rng, grad_steps, replay)
-        carry, (losses, q_means) = jax.lax.scan(self._update, carry, None, length=self.config.updates_per_epoch)
-        params, target_params, opt_state, _, grad_steps, _ = carry
-        return (params, target_params, opt_state, grad_steps), jnp.mean(losses), jnp.mean(q_means)
+        `(learner, metrics)`, each metric its mean over them (pure; what the epoch's second
+        half runs once the replay can feed it)."""
+        carry = _Updates(learner, replay, rng)
+        carry, metrics = jax.lax.scan(self._gradient_step, carry, None, length=self.config.updates_per_epoch)
+        return carry.learner, jax.tree.map(jnp.mean, metrics)
 
-    def _collect_fn(self, ts: TrainState):
+    def _collect_fn(self, ts: TrainState) -> tuple[TrainState, RolloutLog]:
         """The epoch's first half: `rollout_steps` steps of every env, into the replay."""
-        carry = (ts.env_state, ts.replay, ts.episode_return, ts.rng, ts.env_steps, ts.params)
+        carry = _Rollout(ts.env_state, ts.replay, ts.episode_return, ts.rng, ts.env_steps, ts.learner.params)
         carry, logs = jax.lax.scan(self._rollout_step, carry, None, length=self.config.rollout_steps)
-        env_state, replay, episode_return, rng, env_steps, _ = carry
-        ts = ts.replace(env_state=env_state, replay=replay, episode_return=episode_return, rng=rng, env_steps=env_steps)
+        ts = ts.replace(
+            env_state=carry.env_state,
+            replay=carry.replay,
+            episode_return=carry.episode_return,
+            rng=carry.rng,
+            env_steps=carry.env_steps,
+        )
         return ts, logs
 
-    def _learn_fn(self, ts: TrainState):
+    def _learn_fn(self, ts: TrainState) -> tuple[TrainState, LearnLog]:
         """The epoch's second half: its gradient steps, once the replay can feed them."""
         cfg = self.config
         rng, k_update = jax.random.split(ts.rng)
         learning = (ts.env_steps >= cfg.learning_starts) & (self.replay.num_transitions(ts.replay) >= cfg.batch_size)
 
-        def learn(args):
-            return self.learn(*args, ts.replay, k_update)
+        def learn(learner):
+            return self.learn(learner, ts.replay, k_update)
 
-        def wait(args):
-            return args, jnp.array(jnp.nan, jnp.float32), jnp.array(jnp.nan, jnp.float32)
+        def wait(learner):
+            _, metrics = jax.eval_shape(self.learn, learner, ts.replay, k_update)
+            return learner, jax.tree.map(lambda m: jnp.full(m.shape, jnp.nan, m.dtype), metrics)
 
-        (params, target_params, opt_state, grad_steps), loss, q_mean = jax.lax.cond(
-            learning, learn, wait, (ts.params, ts.target_params, ts.opt_state, ts.grad_steps)
-        )
-        ts = ts.replace(
-            params=params,
-            target_params=target_params,
-            opt_state=opt_state,
-            rng=rng,
-            grad_steps=grad_steps,
-            epoch=ts.epoch + 1,
-        )
-        return ts, dict(loss=loss, q_mean=q_mean, epsilon=self.epsilon(ts.env_steps), learning=learning)
+        learner, metrics = jax.lax.cond(learning, learn, wait, ts.learner)
+        ts = ts.replace(learner=learner, rng=rng, epoch=ts.epoch + 1)
+        return ts, LearnLog(metrics=metrics, epsilon=self.algorithm.epsilon(ts.env_steps), learning=learning)
 
-    def _epoch_fn(self, ts: TrainState):
+    def _epoch_fn(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
         """One epoch as one program: what `epoch` computes with two (the tests' reference)."""
-        ts, rollout_logs = self._collect_fn(ts)
-        ts, learn_logs = self._learn_fn(ts)
-        return ts, EpochLog(**learn_logs, **rollout_logs)
+        ts, rollout_log = self._collect_fn(ts)
+        ts, learn_log = self._learn_fn(ts)
+        return ts, EpochLog(**rollout_log._asdict(), **learn_log._asdict())
 
     def epoch(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
         """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps.
 
-        The halves are two programs, so XLA compiles them in parallel. Compiled on their own on
-        one H100, both took 19.1 s, against 24.4 s for the epoch as one program. In a run,
-        beside the init and evaluation compilations, the gain was within the spread between
-        hosts (docs/benchmarks.md).
+        The halves are two programs, so XLA compiles them in parallel.
         """
         if self._collect is None:
-            self._collect = _ready_everywhere(self._jit_half(self._collect_fn, ts), "collect", ts)
-        ts, rollout_logs = self._collect(ts)
+            self._collect = ready_everywhere(self._jit_half(self._collect_fn, ts), "collect", ts)
+        ts, rollout_log = self._collect(ts)
         if self._learn_half is None:
-            self._learn_half = _ready_everywhere(self._jit_half(self._learn_fn, ts), "learn", ts)
-        ts, learn_logs = self._learn_half(ts)
-        return ts, EpochLog(**learn_logs, **rollout_logs)
+            self._learn_half = ready_everywhere(self._jit_half(self._learn_fn, ts), "learn", ts)
+        ts, learn_log = self._learn_half(ts)
+        return ts, EpochLog(**rollout_log._asdict(), **learn_log._asdict())
 
     # ---------------------------------------------------------------------------------
     # Evaluation
     # ---------------------------------------------------------------------------------
-    def _evaluate_fn(self, params, rng, epsilon, num_episodes: int) -> EvalResult:
-        env = self.env
-        states = env.batch_reset(rng, num_episodes)
-        if num_episodes % self.mesh.size == 0:  # the episodes spread over the devices
-            states = jax.lax.with_sharding_constraint(states, jax.tree.map(lambda _: self._sharding(0), states))
-        start_position = states.position
-        zeros = jnp.zeros(num_episodes)
-        result = (jnp.zeros(num_episodes, bool), zeros, zeros, zeros, zeros, jnp.zeros(num_episodes, bool))
-        action_keys = jax.random.split(jax.random.fold_in(rng, 1), self.config.env.max_steps)
-        # The last LOOP_WINDOW setpoints of each episode: a greedy policy that comes back to a
-        # setpoint it held a few steps before is going round in a loop.
-        recent = jnp.repeat(states.setpoint[:, None, :], LOOP_WINDOW, axis=1)
-
-        def body(carry, key):
-            states, finished, episode_return, result, recent = carry
-            k_random, k_explore = jax.random.split(key)
-            greedy = jnp.argmax(self.network.apply(params, states.obs), axis=-1)
-            random_actions = jax.random.randint(k_random, (num_episodes,), 0, env.num_actions)
-            explore = jax.random.uniform(k_explore, (num_episodes,)) < epsilon
-            actions = jnp.where(explore, random_actions, greedy).astype(jnp.int32)
-            nxt = jax.vmap(env.step)(states, actions)
-            episode_return = episode_return + jnp.where(finished, 0.0, nxt.reward)
-            newly = nxt.done & ~finished
-            revisit = jnp.any(jnp.all(jnp.abs(recent - nxt.setpoint[:, None, :]) < 1e-5, axis=-1), axis=-1)
-            outcome = (
-                nxt.terminated,
-                nxt.step_count.astype(jnp.float32),
-                episode_return,
-                nxt.distance_mm,
-                nxt.angle_error_deg,
-                ~nxt.terminated & revisit,
-            )
-            result = tuple(jnp.where(newly, new, old) for new, old in zip(outcome, result, strict=True))
-            shifted = jnp.concatenate([recent[:, 1:], nxt.setpoint[:, None, :]], axis=1)
-            recent = jnp.where((finished | nxt.done)[:, None, None], recent, shifted)
-            return (nxt, finished | nxt.done, episode_return, result, recent), None
-
-        carry = (states, jnp.zeros(num_episodes, bool), zeros, result, recent)
-        (_, _, _, result, _), _ = jax.lax.scan(body, carry, action_keys)
-        success, length, episode_return, distance, angle, looped = result
-        return EvalResult(success, length, episode_return, distance, angle, start_position, looped)
-
     def evaluation_compiling(self, num_episodes: int | None = None) -> bool:
         """`compile` left the evaluation of `num_episodes` compiling in the background, and it is
         not done yet: `evaluate` would wait for it."""
-        future = self._pending_evaluate.get(num_episodes or self.config.eval_envs)
-        return future is not None and not future.done()
+        return self.evaluator.compiling(num_episodes or self.config.eval_envs)
 
     def evaluate(self, params, seed: int, num_episodes: int | None = None, epsilon: float = 0.0) -> EvalResult:
-        """The policy on `num_episodes` fresh episodes (each runs to its end): greedy, or with
-        probability `epsilon` a uniformly random action instead (1: the random policy). One
-        compiled program per `num_episodes` serves every epsilon; the start states depend on
-        `seed` alone."""
-        num_episodes = num_episodes or self.config.eval_envs
-        rng = jax.random.PRNGKey(seed)
-        epsilon = jnp.asarray(epsilon, jnp.float32)
-        if num_episodes in self._pending_evaluate:
-            self._evaluate[num_episodes] = self._pending_evaluate.pop(num_episodes).result()
-            _barrier(f"evaluate-{num_episodes} compiled")
-        if num_episodes not in self._evaluate:
-            evaluate = self._jit_evaluate(num_episodes)
-            self._evaluate[num_episodes] = _ready_everywhere(evaluate, f"evaluate-{num_episodes}", params, rng, epsilon)
-        return self._evaluate[num_episodes](params, rng, epsilon)
-
-
-LOOP_WINDOW = 8
-"""Setpoints an evaluation remembers per episode to tell a failure that loops (`EvalResult.looped`)."""
-
-_BARRIER_TIMEOUT_MS = 30 * 60 * 1000
-
-
-def _ready_everywhere(jitted, name: str, *args):
-    """`jitted`, compiled for `args`; with several processes, only once every process has compiled it.
-
-    A process's first collective waits about 30 s for its peers (gloo on CPU) before it fails,
-    and compiling an epoch can take longer on a loaded host: compiling ahead of time and then
-    meeting at the coordination service's barrier (not a collective: it waits up to 30 min)
-    lets the slowest compile finish first. One process: `jitted` as is.
-    """
-    if jax.process_count() == 1:
-        return jitted
-    compiled = jitted.lower(*args).compile()
-    _barrier(f"{name} compiled")
-    return compiled
-
-
-def _barrier(name: str) -> None:
-    """With several processes, waits at the coordination service's barrier `name`."""
-    if jax.process_count() > 1:
-        client = jax_distributed.global_state.client
-        client.wait_at_barrier(f"mjx-peg train: {name}", timeout_in_ms=_BARRIER_TIMEOUT_MS)
-
-
-def random_policy_success(trainer: Trainer, seed: int, num_episodes: int, params=None) -> float:
-    """Success rate of the uniformly random policy on fresh episodes (the baseline).
-
-    Runs `trainer.evaluate` with epsilon 1, so an evaluation of `num_episodes` already compiled
-    serves; `params` (any of the network's, e.g. the trained ones) only fill its argument.
-    """
-    if params is None:
-        render = trainer.config.env.render
-        obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
-        params = trainer.network.init(jax.random.PRNGKey(0), obs)
-    result = trainer.evaluate(params, seed, num_episodes, epsilon=1.0)
-    return float(np.mean(trainer.to_host(result.success)))
+        """`Evaluator.evaluate` of the policy `params` (default: `eval_envs` episodes) on the
+        trainer's devices: one compiled program per `num_episodes` serves every epsilon."""
+        return self.evaluator.evaluate(params, seed, num_episodes or self.config.eval_envs, epsilon)

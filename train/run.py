@@ -24,10 +24,12 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from train.algorithm import Algorithm
 from train.checkpoint import CONFIG_FILE, RunCheckpoints, config_to_dict, write_json_atomic
 from train.config import TrainConfig
+from train.evaluation import random_policy_success
 from train.logs import EVAL_ROW_HEADER, RunLog, eval_summary
-from train.loop import Trainer, random_policy_success
+from train.loop import Trainer
 from train.run_dir import RunLock, check_memory, set_aside_incomplete_run
 from train.run_evaluations import RunEvaluations
 
@@ -114,6 +116,7 @@ def run_training(
     progress: bool = True,
     stop_after_epochs: int | None = None,
     random_baseline: bool = False,
+    algorithm: Algorithm | None = None,
 ) -> RunResult:
     """Trains, logging to and checkpointing in `run_dir`.
 
@@ -125,6 +128,8 @@ def run_training(
         stop_after_epochs: stop early after this many epochs in total (for tests).
         random_baseline: also measure the random policy's success on `eval_envs` fresh episodes,
             with the evaluation's compiled program (`random_policy_success`).
+        algorithm: the learner (`train.algorithm`; default: Double DQN of `config`). Its
+            policy's params are exported as a `train.networks.QNetwork` of `config.network`.
     """
     started = time.perf_counter()
     if jax.process_count() > 1:
@@ -136,12 +141,12 @@ def run_training(
     if resume and not (run_dir / CONFIG_FILE).is_file():
         raise FileNotFoundError(f"run dir {run_dir}: nothing to resume (no {CONFIG_FILE})")
     with RunLock(run_dir):  # one writer per folder, for the whole run
-        return _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, started)
+        return _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, algorithm, started)
 
 
-def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, started) -> RunResult:
+def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, algorithm, started) -> RunResult:
     config = _run_config(run_dir, config, resume)
-    trainer = Trainer(config)
+    trainer = Trainer(config, algorithm=algorithm)
     replay_bytes = trainer.replay.capacity * trainer.replay.bytes_per_transition()
     memory = check_memory(replay_bytes, trainer.mesh.devices.ravel()[0])  # MemoryError before allocating
     if not resume:
@@ -209,7 +214,7 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
     random_success = None
     if random_baseline:
         random_success = random_policy_success(
-            trainer, config.seed + BASELINE_SEED, config.eval_envs, params=state.params
+            trainer, config.seed + BASELINE_SEED, config.eval_envs, params=state.learner.params
         )
     best_regraded = None
     if evaluations.best_params is not None:  # graded again on fresh episodes: its own figure was the best of several
@@ -217,17 +222,17 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         best_regraded = eval_summary(trainer.to_host(result), config.env.start_positions)
     wall_seconds = time.perf_counter() - started
     return RunResult(
-        run_dir,
-        evaluations.summary,
-        random_success,
-        config.eval_envs,
-        int(state.env_steps),
-        wall_seconds,
-        epoch,
-        compile_seconds,
-        evaluations.deferred,
-        evaluations.best_epoch,
-        best_regraded,
+        run_dir=run_dir,
+        final_eval=evaluations.summary,
+        random_success=random_success,
+        random_episodes=config.eval_envs,
+        env_steps=int(state.env_steps),
+        wall_seconds=wall_seconds,
+        epochs=epoch,
+        compile_seconds=compile_seconds,
+        deferred_evaluations=evaluations.deferred,
+        best_epoch=evaluations.best_epoch,
+        best_regraded=best_regraded,
     )
 
 
@@ -286,7 +291,7 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
         epoch_log = trainer.to_host(epoch_log)
         epoch = int(state.epoch)
         at.update(state=state, epoch=epoch)
-        loss = float(epoch_log.loss)
+        loss = float(epoch_log.metrics.loss)
         if bool(epoch_log.learning) and not math.isfinite(loss):
             evaluations.run_ready(block=True)  # those that waited hold good params: export them
             raise TrainingError(
@@ -294,7 +299,7 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
                 f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
             )
         rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
-        recent_success = (recent_success + [r[6] for r in rows])[-200:]
+        recent_success = (recent_success + [row.success for row in rows])[-200:]
         rate = config.steps_per_epoch / (time.perf_counter() - tick)
         evaluations.run_ready()  # those that waited for their program, once it is compiled
         if epoch % config.eval_every == 0 or epoch == last_epoch:

@@ -85,13 +85,13 @@ class RunEvaluations:
         recent success rate (None: too few ended)."""
         epoch = int(state.epoch)
         wait = epoch < last_epoch and self.trainer.evaluation_compiling()
-        params = jax.tree.map(jnp.copy, state.params) if wait else state.params
+        params = jax.tree.map(jnp.copy, state.learner.params) if wait else state.learner.params
         self._waiting.append(
             _Due(
                 epoch=epoch,
                 env_steps=int(state.env_steps),
                 due_seconds=time.perf_counter() - self.started,
-                grad_steps=int(state.grad_steps),
+                grad_steps=int(state.learner.grad_steps),
                 loss=loss,
                 epsilon=epsilon,
                 rate=rate,
