@@ -41,15 +41,17 @@ class _ReadsThrough:
 
     def __getattr__(self, name: str):
         inner = self.__dict__.get(self._through)  # absent while copy and pickle rebuild the object
-        if inner is None or name.startswith("_"):
-            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        return getattr(inner, name)
+        if inner is not None and not name.startswith("_") and hasattr(inner, name):
+            return getattr(inner, name)
+        raise AttributeError(f"{type(self).__name__!r} object (nor its {self._through}) has no attribute {name!r}")
 
     def replace(self, **updates):
         """A copy with `updates` (fields of its own or of the field it reads through)."""
         inner = {name: updates.pop(name) for name in list(updates) if name not in self.__dataclass_fields__}
         if inner:
-            updates[self._through] = dataclasses.replace(getattr(self, self._through), **inner)
+            through = getattr(self, self._through)
+            replace = through._replace if hasattr(through, "_replace") else through.replace  # a NamedTuple or not
+            updates[self._through] = replace(**inner)
         return dataclasses.replace(self, **updates)
 
 
