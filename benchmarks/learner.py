@@ -59,18 +59,16 @@ def time_learner(config: TrainConfig, repeats: int) -> dict:
 
     trainer = Trainer(config, devices=jax.devices()[:1])
     render = config.env.render
-    obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
-    params = trainer.network.init(jax.random.PRNGKey(0), obs, with_aux=trainer.aux_size > 0)
-    args = (params, params, trainer.optimizer.init(params), jnp.zeros((), jnp.int32))
+    learner = trainer.algorithm.init(jax.random.PRNGKey(0))  # fresh params, the target a copy
     replay = filled_replay(trainer, jax.random.PRNGKey(1))
     tick = time.perf_counter()
-    learn = jax.jit(trainer.learn).lower(*args, replay, jax.random.PRNGKey(2)).compile()
+    learn = jax.jit(trainer.learn).lower(learner, replay, jax.random.PRNGKey(2)).compile()
     compile_s = time.perf_counter() - tick
-    jax.block_until_ready(learn(*args, replay, jax.random.PRNGKey(3)))
+    jax.block_until_ready(learn(learner, replay, jax.random.PRNGKey(3)))
     seconds = []
     for k in range(repeats):
         tick = time.perf_counter()
-        (_, _, _, _), loss, _ = jax.block_until_ready(learn(*args, replay, jax.random.PRNGKey(4 + k)))
+        _, metrics = jax.block_until_ready(learn(learner, replay, jax.random.PRNGKey(4 + k)))
         seconds.append(time.perf_counter() - tick)
     steps = config.updates_per_epoch
     step_s = statistics.median(seconds) / steps
@@ -91,7 +89,7 @@ def time_learner(config: TrainConfig, repeats: int) -> dict:
         "tflop_per_s": flops / step_s / 1e12,
         "gflop_per_gradient_step": flops / 1e9,
         "learner_bound_env_steps_per_s": 1.0 / step_s / config.replay_ratio,
-        "loss_finite": bool(jnp.isfinite(loss)),
+        "loss_finite": bool(jnp.isfinite(metrics.loss)),
         "round_seconds": seconds,
     }
 

@@ -37,7 +37,7 @@ def sample(key):
     xy = jax.random.uniform(k2, (2,), minval=jnp.array([x0, y0]) * 1e-3, maxval=jnp.array([x1, y1]) * 1e-3)
     roll = jax.random.uniform(k3, (), minval=-jnp.pi / 2, maxval=jnp.pi / 2)
     qpos = qpos.at[env.task.geometry.tool_qpos[:2]].set(xy).at[env.task.geometry.tool_qpos[3]].set(roll)
-    data = mjx_peg.env.mjx.kinematics(env.mjx_model, env._base_data.replace(qpos=qpos))
+    data = mjx_peg.env.mjx.kinematics(env.mjx_model, env.base_data.replace(qpos=qpos))
     ring_xy, yaw = env.ring_pose(data)
     frame = env.render(data)
     _d, _ang = env.measure(data)
