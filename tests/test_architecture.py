@@ -101,6 +101,33 @@ def test_no_module_imports_another_modules_private_names():
     assert not private, private
 
 
+NAMEDTUPLE_API = {"_asdict", "_replace", "_fields", "_make"}
+THIRD_PARTY_PRIVATE = {"_n_updates": "Stable-Baselines3's DQN keeps its gradient-step count only there"}
+
+
+def test_no_module_reaches_into_another_modules_private_state():
+    # `obj._name` is allowed on self and cls, and on objects of the module's own classes: a
+    # `_name` the module itself defines (a method, or an attribute it assigns on self).
+    reached = []
+    for name, path in MODULES.items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        own = {node.name for node in ast.walk(tree) if isinstance(node, ast.FunctionDef | ast.ClassDef)}
+        own |= {
+            node.attr
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)
+        }
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")):
+                continue
+            if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+                continue
+            if node.attr in own or node.attr in NAMEDTUPLE_API or node.attr in THIRD_PARTY_PRIVATE:
+                continue
+            reached.append(f"{name}:{node.lineno} {ast.unparse(node)}")
+    assert not reached, reached
+
+
 def test_the_module_graph_has_no_cycle():
     # Tarjan's strongly connected components; any component of two or more modules is a cycle.
     index: dict[str, int] = {}
