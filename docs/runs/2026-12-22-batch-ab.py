@@ -12,7 +12,6 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 
 import mjx_peg  # noqa: F401  (XLA flags before JAX starts)
 from benchmarks.learner import filled_replay
@@ -26,15 +25,14 @@ def main(rounds: int) -> None:
     learn = {}
     for name, config in configs.items():
         trainer = Trainer(config, devices=jax.devices()[:1])
-        params = trainer.network.init(jax.random.PRNGKey(0), jnp.zeros((1, 64, 64, 4), jnp.uint8), with_aux=True)
-        args = (params, params, trainer.optimizer.init(params), jnp.zeros((), jnp.int32))
+        learner = trainer.algorithm.init(jax.random.PRNGKey(0))  # fresh params, the target a copy
         replay = filled_replay(trainer, jax.random.PRNGKey(1))
-        learn[name] = (jax.jit(trainer.learn).lower(*args, replay, jax.random.PRNGKey(2)).compile(), args, replay)
+        learn[name] = (jax.jit(trainer.learn).lower(learner, replay, jax.random.PRNGKey(2)).compile(), learner, replay)
     seconds = {name: [] for name in learn}
     for k in range(rounds):
-        for name, (f, args, replay) in learn.items():
+        for name, (f, learner, replay) in learn.items():
             tick = time.perf_counter()
-            jax.block_until_ready(f(*args, replay, jax.random.PRNGKey(4 + k)))
+            jax.block_until_ready(f(learner, replay, jax.random.PRNGKey(4 + k)))
             seconds[name].append(time.perf_counter() - tick)
     print(f"device: {jax.devices()[0].device_kind}; {rounds} rounds of one epoch's gradient steps each")
     for name, times in seconds.items():

@@ -5,6 +5,7 @@ steps on a full replay of random frames), so a host whose speed drifts slows bot
 Usage: python3 docs/runs/2026-12-22-frame-conv-ab.py [ROUNDS] (run from the repository root).
 """
 
+import dataclasses
 import importlib.util
 import pathlib
 import statistics
@@ -14,7 +15,6 @@ import tempfile
 import time
 
 import jax
-import jax.numpy as jnp
 
 import mjx_peg  # noqa: F401  (XLA flags before JAX starts)
 from benchmarks.learner import filled_replay
@@ -38,22 +38,23 @@ def network_module_at(commit: str):
 def main(rounds: int) -> None:
     config = PRESETS["cpu"]
     after = Trainer(config, devices=jax.devices()[:1])
-    before = Trainer(config, devices=jax.devices()[:1])
     network = after.network
-    before.network = network_module_at(BEFORE).QNetwork(config.network, network.num_actions, network.aux_outputs)
-    params = network.init(jax.random.PRNGKey(0), jnp.zeros((1, 64, 64, 4), jnp.uint8), with_aux=True)
-    args = (params, params, after.optimizer.init(params), jnp.zeros((), jnp.int32))
+    old_network = network_module_at(BEFORE).QNetwork(config.network, network.num_actions, network.aux_outputs)
+    before = Trainer(
+        config, devices=jax.devices()[:1], algorithm=dataclasses.replace(after.algorithm, network=old_network)
+    )
+    learner = after.algorithm.init(jax.random.PRNGKey(0))  # the same params fit both networks
     replay = filled_replay(after, jax.random.PRNGKey(1))
     learn = {
-        name: jax.jit(trainer.learn).lower(*args, replay, jax.random.PRNGKey(2)).compile()
+        name: jax.jit(trainer.learn).lower(learner, replay, jax.random.PRNGKey(2)).compile()
         for name, trainer in (("before", before), ("FrameConv", after))
     }
-    losses = {name: float(f(*args, replay, jax.random.PRNGKey(3))[1]) for name, f in learn.items()}
+    losses = {name: float(f(learner, replay, jax.random.PRNGKey(3))[1].loss) for name, f in learn.items()}
     seconds = {name: [] for name in learn}
     for k in range(rounds):
         for name, f in learn.items():
             tick = time.perf_counter()
-            jax.block_until_ready(f(*args, replay, jax.random.PRNGKey(4 + k)))
+            jax.block_until_ready(f(learner, replay, jax.random.PRNGKey(4 + k)))
             seconds[name].append(time.perf_counter() - tick)
     steps = config.updates_per_epoch
     print(f"device: {jax.devices()[0].device_kind}; {rounds} rounds of {steps} gradient steps each")
