@@ -159,7 +159,8 @@ class RunCheckpoints:
             raise CheckpointError(
                 f"checkpoint {self.directory / str(epoch)} does not match {config_path}: array {key} is "
                 f"{saved.get(key, 'absent')} in the checkpoint and {expected.get(key, 'absent')} by the config "
-                f"({len(differing)} arrays differ); was {config_path.name} edited after the run started?"
+                f"({len(differing)} arrays differ); was {config_path.name} edited after the run started, or the "
+                "checkpoint written by another version of mjx-peg? Start a new run (the policy folders still load)"
             )
 
     def restore(self, epoch: int, abstract_state):
