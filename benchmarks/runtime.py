@@ -41,8 +41,7 @@ def _fresh_policy(tmp: pathlib.Path):
     from train.networks import QNetwork
 
     config = PRESETS["cpu"]
-    render = config.env.render
-    obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
+    obs = jnp.zeros((1, *config.env.observation_shape), jnp.uint8)
     params = QNetwork(config.network, 27).init(jax.random.PRNGKey(0), obs)
     export_policy(tmp / "policy", jax.device_get(params), config, {"note": "fresh params (bench)"})
     return load_policy(tmp / "policy")

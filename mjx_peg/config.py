@@ -166,6 +166,11 @@ class EnvConfig:
         require(isinstance(self.render, RenderConfig), "render", "must be a RenderConfig")
 
     @property
+    def observation_shape(self) -> tuple[int, int, int]:
+        """(image_size, image_size, frame_stack) of the uint8 observations."""
+        return (self.render.image_size, self.render.image_size, self.render.frame_stack)
+
+    @property
     def num_positions(self) -> int:
         """How many positions the task has: `position_pegs`' length, else the layout's three."""
         if self.position_pegs is not None:

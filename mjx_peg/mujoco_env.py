@@ -190,8 +190,7 @@ class MujocoPegTransferEnv:
     @property
     def observation_shape(self) -> tuple[int, int, int]:
         """(image_size, image_size, frame_stack) of the uint8 observations."""
-        render = self.config.render
-        return (render.image_size, render.image_size, render.frame_stack)
+        return self.config.observation_shape
 
     @property
     def control_dt(self) -> float:

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
-from mjx_peg.config import EnvConfig, RenderConfig
+from mjx_peg.config import EnvConfig
 from mjx_peg.task import NUM_ACTIONS, action_table
 from train.config import NetworkConfig, TrainConfig
 from train.networks import QNetwork, without_aux_head
@@ -251,9 +251,9 @@ class Policy:
         return jnp.argmax(self.q_values(obs), axis=-1)
 
 
-def _abstract_params(network_config: NetworkConfig, render: RenderConfig):
+def _abstract_params(network_config: NetworkConfig, env_config: EnvConfig):
     network = QNetwork(network_config, NUM_ACTIONS)
-    obs = jnp.zeros((1, render.image_size, render.image_size, render.frame_stack), jnp.uint8)
+    obs = jnp.zeros((1, *env_config.observation_shape), jnp.uint8)
     return jax.eval_shape(network.init, jax.random.PRNGKey(0), obs)
 
 
@@ -344,7 +344,7 @@ def load_policy(path: str | os.PathLike) -> Policy:
     params_path = path / "params"
     if not params_path.is_dir():
         raise CheckpointError(f"checkpoint {path}: missing params/")
-    abstract = _abstract_params(network_config, env_config.render)
+    abstract = _abstract_params(network_config, env_config)
     try:
         params = ocp.StandardCheckpointer().restore(params_path, abstract)
     except Exception as error:  # orbax raises many kinds for damaged files
