@@ -117,6 +117,13 @@ def _array_module(*values):
     return jnp if any(isinstance(v, jax.Array | jax.core.Tracer) for v in values) else np
 
 
+def _next_setpoint(setpoint, action, steps, low, high):
+    """The setpoint plus the action's step, clamped; out-of-range action indices are clipped."""
+    xp = _array_module(setpoint, action)
+    step = xp.asarray(steps)[xp.clip(action, 0, len(steps) - 1)]
+    return xp.clip(setpoint + step, low, high)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class PegTask:
     """The coarse-control MDP written once: every runner (the MJX env, the MuJoCo (C) env,
@@ -138,6 +145,10 @@ class PegTask:
     """(3,) float32 lowest setpoint: the workspace's corner and the roll joint's lower limit."""
     setpoint_high: np.ndarray
     """(3,) float32 highest setpoint."""
+    setpoint_low_mm_deg: np.ndarray
+    """(3,) float64 `setpoint_low` in mm and degrees, exactly as the layout and the joint have it."""
+    setpoint_high_mm_deg: np.ndarray
+    """(3,) float64 `setpoint_high` in mm and degrees."""
     tip_height_mm: float
     """The fixed height of the tool tip during coarse control (mm)."""
     jaw_open_deg: float
@@ -175,6 +186,8 @@ class PegTask:
             action_steps=actions * np.array([MM, MM, np.pi / 180.0], dtype=np.float32),
             setpoint_low=np.array([x0 * MM, y0 * MM, roll_lo], dtype=np.float32),
             setpoint_high=np.array([x1 * MM, y1 * MM, roll_hi], dtype=np.float32),
+            setpoint_low_mm_deg=np.array([x0, y0, np.degrees(roll_lo)]),
+            setpoint_high_mm_deg=np.array([x1, y1, np.degrees(roll_hi)]),
             tip_height_mm=layout.tip_height,
             jaw_open_deg=dims.instrument.jaw_open_deg,
             ring_z=geometry.board_top + 0.5 * geometry.wall_height,
@@ -235,9 +248,17 @@ class PegTask:
 
     def next_setpoint(self, setpoint, action):
         """The setpoint after one action index, clamped (out-of-range indices are clipped)."""
-        xp = _array_module(setpoint, action)
-        step = xp.asarray(self.action_steps)[xp.clip(action, 0, self.num_actions - 1)]
-        return self.clamp_setpoint(setpoint + step)
+        return _next_setpoint(setpoint, action, self.action_steps, self.setpoint_low, self.setpoint_high)
+
+    def next_setpoint_mm_deg(self, setpoint, action):
+        """`next_setpoint` on a float64 setpoint in mm and degrees (x mm, y mm, roll deg), the
+        interactive runtime's units: the same rule on the exact action table and bounds."""
+        actions = self.actions.astype(np.float64)
+        return _next_setpoint(setpoint, action, actions, self.setpoint_low_mm_deg, self.setpoint_high_mm_deg)
+
+    def clamp_setpoint_mm_deg(self, setpoint):
+        """`clamp_setpoint` on a setpoint in mm and degrees."""
+        return np.clip(setpoint, self.setpoint_low_mm_deg, self.setpoint_high_mm_deg)
 
     def tool_qpos(self, setpoint):
         """The tool joints' positions (x, y, z, roll, pitch, yaw) that put the tip at a setpoint."""

@@ -63,9 +63,6 @@ from teleop.devices.base import ControllerSample, Device
 from teleop.mapping import ToolCommand
 from teleop.session_log import LOG_FORMAT, SessionLog, controller_travel_mm
 
-_SETPOINT_SI = np.array([MM, MM, math.pi / 180.0])
-"""(x mm, y mm, roll deg) -> (x m, y m, roll rad): the runtime's setpoint units to the task's."""
-
 
 # ---------------------------------------------------------------------------------------
 # Clocks
@@ -572,12 +569,12 @@ class Session:
 
     def auto_setpoint(self, setpoint: np.ndarray, action: int) -> np.ndarray:
         """AUTO's MDP: the setpoint (x mm, y mm, roll deg) after `action` (the task's `next_setpoint`)."""
-        return self.task.next_setpoint(np.asarray(setpoint, float) * _SETPOINT_SI, action) / _SETPOINT_SI
+        return self.task.next_setpoint_mm_deg(np.asarray(setpoint, float), action)
 
     def _auto_pose(self, command: ToolCommand) -> ToolCommand:
         """The coarse-control pose nearest `command`: fixed height, wrist straight, env's jaw opening."""
         setpoint = np.array([command.position_mm[0], command.position_mm[1], command.angles_deg[0]])
-        x, y, roll = self.task.clamp_setpoint(setpoint * _SETPOINT_SI) / _SETPOINT_SI
+        x, y, roll = self.task.clamp_setpoint_mm_deg(setpoint)
         return self._coarse_command(x, y, roll)
 
     def _coarse_command(self, x_mm: float, y_mm: float, roll_deg: float) -> ToolCommand:
