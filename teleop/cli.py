@@ -331,6 +331,8 @@ def main(argv: list[str]) -> int:
         from teleop.devices.marker import marker_main
 
         return marker_main(argv[1:])
+    if argv and argv[0] == "bench":
+        raise _usage_error("the runtime benchmark is `mjx-peg bench runtime` (see mjx-peg bench runtime --help)")
     try:
         return run_main(argv)
     except SystemExit as exit_:  # argparse: it has printed its message

@@ -469,6 +469,7 @@ def test_mujoco_gl_defaults_to_egl_only_without_a_display_and_without_a_choice()
         (["--mode", "manual", "--device", "keyboard"], "--device keyboard needs the window"),
         (["--mode", "manual", "--device", "webcam", "--camera", "{tmp}/no-camera"], "camera {tmp}/no-camera"),
         (["--device", "scripted", "--source", "2", "--target", "2"], "--target: must differ"),
+        (["bench", "--seconds", "3"], "the runtime benchmark is `mjx-peg bench runtime`"),
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(argv, message, tmp_path, capsys):
