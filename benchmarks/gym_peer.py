@@ -1,29 +1,31 @@
-"""Stable-Baselines3's DQN on the Gymnasium env against our trainer, on the CPU, in one run.
+"""Stable-Baselines3's DQN against our trainer on the full task, on the CPU: a wall-clock race.
 
-    mjx-peg bench gym [--env-steps 6144] [--eval-every 512] [--target-success 0.8] ...
+    mjx-peg bench gym [--preset cpu] [--budget-seconds 600] [--mark-every 60] ...
 
-Both learners train on the same simplified task (`BENCH_CONFIG`: the learning test's config in
-tests/test_train.py: reach d <= 10 mm whatever the angle, 25 steps, 32x32 frames, gamma 0.8)
-for the same budget of env steps, with settings as close as the two allow:
+Both learners get the preset's task (the README's main command's: `--preset cpu`) and its
+budget: at most its env steps and at most `budget_seconds` of wall-clock each, compilation and
+set-up included, one after the other on the same machine.
 
-- ours: `train.loop.Trainer` (Double DQN, 16 MJX envs stepped as a batch inside one jitted
-  epoch of 16 steps each, then 64 gradient steps);
-- SB3: `stable_baselines3.DQN("CnnPolicy")` on 16 `PegTransferGymEnv`s (MuJoCo (C) physics and
-  the same renderer) in a `DummyVecEnv`: the same Q-network shape (a features extractor built
-  from the same `NetworkConfig`, no hidden layers after it), replay size, batch, learning rate,
-  Adam's epsilon, gradient clip, Huber loss, discount, exploration schedule, learning start,
-  `train_freq=16` vec-env steps with `gradient_steps=64` (the same replay ratio, 0.25), the
-  target copied every `target_period / replay_ratio` env steps (`target_period` gradient
-  steps), and the same reward processing (`paper_learning_reward`). What SB3 cannot match:
-  its DQN is not Double DQN (its target takes the max of the target network), and its torch
-  layers start from torch's initialisation rather than flax's.
+- ours: `train.loop.Trainer` on the preset as it is (Double DQN with the preset's pieces, its
+  MJX envs stepped inside one jitted epoch);
+- SB3: `stable_baselines3.DQN("CnnPolicy")` on as many `PegTransferGymEnv`s (MuJoCo (C) and
+  the same renderer) in a `DummyVecEnv`, with every setting SB3 has set as ours: the Q-network's
+  torso (a features extractor built from the same `NetworkConfig`; SB3's head is one linear
+  layer, not dueling), replay size, batch, the learning rate and its linear decay, Adam's
+  epsilon, gradient clip, Huber loss, discount, n-step returns, exploration schedule, learning
+  start, `train_freq=rollout_steps` vec-env steps with the epoch's gradient steps (the same
+  replay ratio), the target copied every `target_period / replay_ratio` env steps, and the
+  learner's reward (`train.losses.learning_rewards` of the same step). What SB3 does not have:
+  Double DQN's target (its target takes the max of the target network), DrQ's shift, the
+  auxiliary loss and the dueling head.
 
-Every `eval_every` env steps the clock stops and both greedy policies play the same
-`eval_episodes` episodes on the MuJoCo (C) env (`MujocoPegTransferEnv.run_policy`, the same
-seed each time, so the same starts for both). Reported per learner: wall-clock (evaluations
-excluded; our compilation and SB3's model set-up included) to the first evaluation at or above
-`target_success`, env-steps/s over the whole run, the curve, and, as context, env-only
-throughput (random actions) of the same 16 envs on each side.
+Every `mark_every` seconds of its wall-clock, each learner's policy of that moment (the last
+one it had finished updating) is copied aside. After both have trained, every copy plays the
+same `eval_episodes` greedy episodes (the same starts) on the MJX env with the servos (the
+physics of the MuJoCo (C) env SB3 trains on; ours trains on the kinematic instrument): SB3's
+torch Q-network is converted to our Flax `QNetwork` (`sb3_params_to_flax`, tested to give the
+same action values), so both run the same jitted evaluation. The report gives both successes
+at each mark and says at how many marks ours is ahead.
 
 Needs the `gym` extra (gymnasium, stable-baselines3, torch).
 """
@@ -39,77 +41,31 @@ import pathlib
 import platform
 import sys
 import time
+from collections.abc import Callable
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from mjx_peg.config import EnvConfig, RenderConfig
-from mjx_peg.mujoco_env import MujocoPegTransferEnv
+from mjx_peg.config import EnvConfig
 
-BENCH_ENV = EnvConfig(render=RenderConfig(image_size=32, supersample=1), success_angle_deg=90.0, max_steps=25)
-"""The simplified task of the learning test: success is d <= 10 mm within 25 steps, 32x32 frames."""
-
-
-def bench_config(env_steps: int = 6144, seed: int = 0):
-    """The learning test's TrainConfig (tests/test_train.py), for `env_steps` env steps.
-
-    The reward processing is pinned to Eq. 1 with the wall-switch mask, the clip at 100 and a
-    scale of 0.01 (`paper_learning_reward`), so SB3 can be given exactly the same rewards.
-    """
-    from train.config import NetworkConfig, TrainConfig
-
-    return TrainConfig(
-        env=BENCH_ENV,
-        network=NetworkConfig(conv_features=(16, 16), conv_kernels=(4, 3), conv_strides=(2, 2), hidden=64),
-        seed=seed,
-        num_envs=16,
-        rollout_steps=16,
-        total_env_steps=env_steps,
-        replay_ratio=0.25,
-        batch_size=32,
-        buffer_size=16384,
-        learning_starts=1024,
-        learning_rate=5e-4,
-        target_period=200,
-        epsilon_decay_steps=6000,
-        gamma=0.8,
-        reward_transform="paper",
-        reward_scale=0.01,
-        reward_clip=100.0,
-        mask_wall_switches=True,
-        eval_every=10**6,  # evaluations are this module's
-        checkpoint_every=10**6,
-    )
-
-
-def paper_learning_reward(config, reward: float, wall_switch: bool) -> float:
-    """The trainer's processing of Eq. 1 with `reward_transform="paper"`, for one step.
-
-    Zero across a change of grasp wall within d_threshold (if `mask_wall_switches`), clipped to
-    [-reward_clip, reward_clip] (if set), times `reward_scale`.
-    """
-    if config.reward_transform != "paper":
-        raise ValueError(f"reward_transform: the benchmark gives SB3 'paper' rewards, got {config.reward_transform!r}")
-    if config.mask_wall_switches and wall_switch:
-        reward = 0.0
-    if config.reward_clip is not None:
-        reward = float(np.clip(reward, -config.reward_clip, config.reward_clip))
-    return reward * config.reward_scale
+EVAL_SEED = 20261213
+"""Seed of the evaluation's starts, the same for every policy."""
 
 
 @dataclasses.dataclass(frozen=True)
 class GymBenchArgs:
     """Arguments of `mjx-peg bench gym`."""
 
-    env_steps: int = 6144
-    """Budget of env steps for each learner (all 16 envs together)."""
-    eval_every: int = 512
-    """Env steps between greedy evaluations; a multiple of 256 (one epoch, 16 envs x 16 steps)."""
-    eval_episodes: int = 64
-    """Episodes per evaluation, the same starts for both learners."""
-    target_success: float = 0.8
-    """Greedy success rate whose first crossing is timed."""
+    preset: str = "cpu"
+    """Training preset both learners get: ours as it is, SB3 as close as it allows."""
+    budget_seconds: float = 600.0
+    """Wall-clock each learner trains for at most (compilation and set-up included)."""
+    env_steps: int | None = None
+    """Env steps each learner trains for at most (None: the preset's)."""
+    mark_every: float = 60.0
+    """Seconds between the copies of each learner's policy that are evaluated."""
+    eval_episodes: int = 256
+    """Greedy episodes per copy, the same starts for every copy."""
     seed: int = 0
     """Seed of both learners."""
     learners: tuple[str, ...] = ("ours", "sb3")
@@ -120,133 +76,121 @@ class GymBenchArgs:
     """Also write the report to this JSON file."""
 
     def __post_init__(self):
-        if self.env_steps < 256 or self.env_steps % 256:
-            raise ValueError(f"env_steps: must be a positive multiple of 256, got {self.env_steps}")
-        if self.eval_every < 256 or self.eval_every % 256:
-            raise ValueError(f"eval_every: must be a positive multiple of 256, got {self.eval_every}")
+        from train.config import PRESETS
+
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset: {self.preset!r}: choose one of {sorted(PRESETS)}")
+        if not self.budget_seconds > 0:
+            raise ValueError(f"budget_seconds: must be positive, got {self.budget_seconds}")
+        if self.env_steps is not None and self.env_steps < 1:
+            raise ValueError(f"env_steps: must be positive, got {self.env_steps}")
+        if not 0 < self.mark_every <= self.budget_seconds:
+            raise ValueError(f"mark_every: must be in (0, budget_seconds], got {self.mark_every}")
         if self.eval_episodes < 1:
             raise ValueError(f"eval_episodes: must be positive, got {self.eval_episodes}")
-        if not 0.0 < self.target_success <= 1.0:
-            raise ValueError(f"target_success: must be in (0, 1], got {self.target_success}")
         unknown = set(self.learners) - {"ours", "sb3"}
         if not self.learners or unknown:
             raise ValueError(f"learners: choose from 'ours' and 'sb3', got {list(self.learners)}")
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ValueError(f"torch_threads: must be positive, got {self.torch_threads}")
 
+    def train_config(self):
+        """The preset's TrainConfig with this run's seed and env-step budget."""
+        from train.config import PRESETS
+
+        config = dataclasses.replace(PRESETS[self.preset], seed=self.seed)
+        if self.env_steps is not None:
+            config = dataclasses.replace(config, total_env_steps=self.env_steps)
+        return config
+
 
 # --------------------------------------------------------------------------------------
-# Evaluation and bookkeeping, shared by both learners
+# The clock and its marks, shared by both learners
 # --------------------------------------------------------------------------------------
-_EVAL_SEED = 20261213
+@dataclasses.dataclass
+class Snapshot:
+    """A learner's policy as it was at `seconds` of its wall-clock."""
+
+    seconds: float
+    env_steps: int
+    params: object  # host arrays, in the structure the learner's evaluation reads
 
 
-class _Clock:
-    """Training wall-clock with evaluations cut out, and the curve of evaluations."""
+class MarkClock:
+    """A learner's wall-clock, with a copy of its policy at every mark.
 
-    def __init__(self, evaluator: MujocoPegTransferEnv, episodes: int):
-        self.evaluator, self.episodes = evaluator, episodes
-        self.started = time.perf_counter()
-        self.paused = 0.0
-        self.curve: list[dict] = []
+    `check(env_steps, params)` is called whenever the learner has a new policy (`params`, a
+    host copy); every mark passed since the previous call gets the previous policy, the one the
+    learner had at that moment. The end (`finish`) is at the budget at the latest, with the last
+    policy finished within it.
+    """
 
-    def train_seconds(self) -> float:
-        return time.perf_counter() - self.started - self.paused
+    def __init__(self, budget_seconds: float, mark_every: float, now: Callable[[], float] = time.perf_counter):
+        self.budget, self.every, self.now = budget_seconds, mark_every, now
+        self.started = now()
+        self.snapshots: list[Snapshot] = []
+        self._held: tuple[int, object] | None = None  # the latest policy: (env steps, params)
 
-    def evaluate(self, env_steps: int, policy_fn) -> float:
-        tick = time.perf_counter()
-        train_seconds = tick - self.started - self.paused
-        results = self.evaluator.run_policy(policy_fn, self.episodes, seed=_EVAL_SEED)
-        self.curve.append(
-            {
-                "env_steps": env_steps,
-                "train_seconds": round(train_seconds, 2),
-                "success_rate": results.success_rate,
-                "mean_length": float(np.mean(results.length)),
-                "final_distance_mm": float(np.mean(results.final_distance_mm)),
-            }
-        )
-        self.paused += time.perf_counter() - tick
-        return results.success_rate
+    def seconds(self) -> float:
+        return self.now() - self.started
 
+    def over_budget(self) -> bool:
+        return self.seconds() >= self.budget
 
-def _summary(name: str, clock: _Clock, env_steps: int, target: float, extra: dict) -> dict:
-    total = clock.train_seconds()
-    reached = next((point for point in clock.curve if point["success_rate"] >= target), None)
-    return {
-        "learner": name,
-        "seconds_to_target": reached["train_seconds"] if reached else None,
-        "env_steps_to_target": reached["env_steps"] if reached else None,
-        "final_success": clock.curve[-1]["success_rate"],
-        "best_success": max(point["success_rate"] for point in clock.curve),
-        "train_seconds": round(total, 2),
-        "eval_seconds": round(clock.paused, 2),
-        "env_steps": env_steps,
-        "env_steps_per_s": env_steps / total,
-        **extra,
-        "curve": clock.curve,
-    }
+    def _next_mark(self) -> float:
+        return self.every * (len(self.snapshots) + 1)
+
+    def check(self, env_steps: int, params) -> None:
+        now = self.seconds()
+        while self._held is not None and self._next_mark() <= min(now, self.budget):
+            self.snapshots.append(Snapshot(self._next_mark(), *self._held))
+        if now <= self.budget or self._held is None:  # a policy finished past the budget comes too late
+            self._held = (env_steps, params)
+
+    def finish(self) -> None:
+        """The last policy stands for every mark left up to the budget (a learner that is done
+        early keeps it), then for the end itself, the last snapshot."""
+        end = min(self.seconds(), self.budget)
+        while self._next_mark() <= self.budget + 1e-9:
+            self.snapshots.append(Snapshot(self._next_mark(), *self._held))
+        self.snapshots.append(Snapshot(end, *self._held))
 
 
 # --------------------------------------------------------------------------------------
 # Ours
 # --------------------------------------------------------------------------------------
-def run_ours(config, args: GymBenchArgs, evaluator: MujocoPegTransferEnv, log=print) -> dict:
-    """Trains with `train.loop.Trainer`, evaluating on the C env every `args.eval_every` steps."""
+def train_ours(config, args: GymBenchArgs, log=print) -> tuple[MarkClock, dict]:
+    """Trains with `train.loop.Trainer`, copying its policy at every mark of `args`."""
     from train.loop import Trainer
 
-    clock = _Clock(evaluator, args.eval_episodes)
+    clock = MarkClock(args.budget_seconds, args.mark_every)
     trainer = Trainer(config, devices=jax.local_devices()[:1])
-    act = jax.jit(lambda params, obs: jnp.argmax(trainer.network.apply(params, obs), axis=-1))
+    compile_seconds = trainer.compile()  # as `mjx-peg train` does: the programs in threads
     state = trainer.init()
-    epoch_seconds = []
-    while int(state.env_steps) < config.total_env_steps:
-        tick = time.perf_counter()
+    clock.check(0, jax.device_get(state.learner.params))
+    log(f"  ours: compiled after {clock.seconds():.0f} s")
+    next_log = args.mark_every
+    while int(state.env_steps) < config.total_env_steps and not clock.over_budget():
         state, _ = trainer.epoch(state)
-        jax.block_until_ready(state.params)
-        epoch_seconds.append(time.perf_counter() - tick)
-        env_steps = int(state.env_steps)
-        if env_steps % args.eval_every == 0 or env_steps >= config.total_env_steps:
-            params = state.params
-            success = clock.evaluate(env_steps, lambda obs, params=params: act(params, obs))
-            log(f"  ours {env_steps:>6} env steps, {clock.train_seconds():6.1f} s: greedy success {success:.1%}")
-    steady = config.steps_per_epoch * (len(epoch_seconds) - 1) / max(sum(epoch_seconds[1:]), 1e-9)
-    extra = {
-        "first_epoch_seconds_incl_compile": round(epoch_seconds[0], 2),
-        "env_steps_per_s_after_first_epoch": steady,
-        "grad_steps": int(state.grad_steps),
-    }
-    return _summary(
-        "ours (train.loop.Trainer, Double DQN, MJX)", clock, int(state.env_steps), args.target_success, extra
-    )
-
-
-def mjx_env_only_rate(env_config: EnvConfig, num_envs: int = 16, steps: int = 16) -> float:
-    """Env-steps/s of `num_envs` MJX envs stepping with random actions in one jitted scan (best of 3)."""
-    from mjx_peg.env import make_env
-
-    env = make_env(env_config)
-
-    @jax.jit
-    def run(states, key):
-        def body(states, k):
-            actions = jax.random.randint(k, (num_envs,), 0, env.num_actions)
-            return jax.vmap(env.step)(states, actions), None
-
-        return jax.lax.scan(body, states, jax.random.split(key, steps))[0]
-
-    states = jax.jit(env.batch_reset, static_argnums=1)(jax.random.PRNGKey(0), num_envs)
-    rounds = []
-    for i in range(4):  # the first call compiles; the best of the other three counts
-        tick = time.perf_counter()
-        states = jax.block_until_ready(run(states, jax.random.PRNGKey(1 + i)))
-        rounds.append(time.perf_counter() - tick)
-    return num_envs * steps / min(rounds[1:])
+        jax.block_until_ready(state.learner.params)
+        clock.check(int(state.env_steps), jax.device_get(state.learner.params))
+        if clock.seconds() >= next_log:
+            log(f"  ours: {int(state.env_steps):>7} env steps after {clock.seconds():4.0f} s")
+            next_log += args.mark_every
+    clock.finish()
+    extra = {"compile_seconds": {k: round(v, 1) for k, v in compile_seconds.items()}}
+    extra["grad_steps"] = int(state.learner.grad_steps)
+    return clock, extra
 
 
 # --------------------------------------------------------------------------------------
 # Stable-Baselines3
 # --------------------------------------------------------------------------------------
+def sb3_network_config(config):
+    """Our `NetworkConfig` of the Q-network SB3 trains: the preset's torso, one linear head."""
+    return dataclasses.replace(config.network, dueling=False, layer_norm=False, global_pool=False, conv_impl="direct")
+
+
 def _torch_extractor_class():
     import torch
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -277,26 +221,62 @@ def _torch_extractor_class():
     return ConfigCNN
 
 
+def sb3_params_to_flax(q_net) -> dict:
+    """The parameters of SB3's Q-network (`model.q_net`, built by `sb3_dqn`) as those of our
+    `QNetwork(sb3_network_config(config), num_actions)`: the same action values.
+
+    Torch's convolutions are (out, in, kh, kw) and flatten (channel, row, column); Flax's are
+    (kh, kw, in, out) and flatten (row, column, channel).
+    """
+    torso = [m for m in q_net.features_extractor.torso if hasattr(m, "weight")]
+    *convs, dense = torso
+    head = q_net.q_net[-1] if hasattr(q_net.q_net, "__getitem__") else q_net.q_net
+    params = {}
+    for index, conv in enumerate(convs):
+        params[f"Conv_{index}"] = {
+            "kernel": conv.weight.detach().numpy().transpose(2, 3, 1, 0).copy(),
+            "bias": conv.bias.detach().numpy().copy(),
+        }
+    channels = convs[-1].out_channels
+    side = round((dense.in_features / channels) ** 0.5)
+    weight = dense.weight.detach().numpy().reshape(dense.out_features, channels, side, side)
+    params["Dense_0"] = {
+        "kernel": weight.transpose(2, 3, 1, 0).reshape(-1, dense.out_features).copy(),
+        "bias": dense.bias.detach().numpy().copy(),
+    }
+    params["Dense_1"] = {"kernel": head.weight.detach().numpy().T.copy(), "bias": head.bias.detach().numpy().copy()}
+    return {"params": params}
+
+
 def make_training_env(config):
-    """One `PegTransferGymEnv` of `config.env` whose rewards are `paper_learning_reward`'s."""
+    """One `PegTransferGymEnv` of `config.env` whose rewards are the learner's
+    (`train.losses.learning_rewards`); `info["eq1_reward"]` keeps the env's Eq. 1."""
     import gymnasium
 
     from mjx_peg.gym_env import PegTransferGymEnv
+    from train.losses import learning_rewards
 
     class LearningReward(gymnasium.Wrapper):
-        """The trainer's reward processing; `info["eq1_reward"]` keeps the env's reward."""
+        """The trainer's reward processing, step by step."""
 
         def reset(self, **kwargs):
             obs, info = self.env.reset(**kwargs)
-            self._side = info["grasp_side"]
+            self._last = info
             return obs, info
 
         def step(self, action):
             obs, reward, terminated, truncated, info = self.env.step(action)
-            switch = info["grasp_side"] != self._side and info["distance_mm"] <= config.env.d_threshold_mm
-            self._side = info["grasp_side"]
-            info = {**info, "eq1_reward": reward}
-            return obs, paper_learning_reward(config, reward, switch), terminated, truncated, info
+            last, self._last = self._last, info
+            switch = info["grasp_side"] != last["grasp_side"] and info["distance_mm"] <= config.env.d_threshold_mm
+            learned = learning_rewards(
+                config,
+                np.float64(reward),
+                np.bool_(switch),
+                np.float64(last["distance_mm"] - info["distance_mm"]),
+                np.float64(last["angle_error_deg"] - info["angle_error_deg"]),
+                np.bool_(terminated),
+            )
+            return obs, float(learned), terminated, truncated, {**info, "eq1_reward": reward}
 
     return LearningReward(PegTransferGymEnv(config.env))
 
@@ -306,16 +286,22 @@ def sb3_dqn(config, vec_env, seed: int):
     from stable_baselines3 import DQN
 
     steps_per_update = config.num_envs * config.rollout_steps
+    start, end = config.learning_rate, config.learning_rate_end
+
+    def learning_rate(progress_remaining: float) -> float:  # SB3's: 1 at the start, 0 at the end
+        return start if end is None else end + (start - end) * progress_remaining
+
     return DQN(
         "CnnPolicy",
         vec_env,
-        learning_rate=config.learning_rate,
+        learning_rate=learning_rate,
         buffer_size=config.buffer_size,
         learning_starts=config.learning_starts,
         batch_size=config.batch_size,
         tau=1.0,  # a hard copy ...
         target_update_interval=round(config.target_period / config.replay_ratio),  # ... every target_period updates
         gamma=config.gamma,
+        n_steps=config.n_step,
         train_freq=(config.rollout_steps, "step"),  # vec-env steps: num_envs * rollout_steps transitions
         gradient_steps=max(1, round(config.replay_ratio * steps_per_update)),
         exploration_fraction=min(1.0, config.epsilon_decay_steps / config.total_env_steps),
@@ -324,7 +310,7 @@ def sb3_dqn(config, vec_env, seed: int):
         max_grad_norm=config.max_grad_norm,
         policy_kwargs=dict(
             features_extractor_class=_torch_extractor_class(),
-            features_extractor_kwargs=dict(network=config.network),
+            features_extractor_kwargs=dict(network=sb3_network_config(config)),
             net_arch=[],
             optimizer_kwargs=dict(eps=1e-8),  # optax's Adam epsilon (SB3's default is 1e-5)
         ),
@@ -334,63 +320,157 @@ def sb3_dqn(config, vec_env, seed: int):
     )
 
 
-def run_sb3(config, args: GymBenchArgs, evaluator: MujocoPegTransferEnv, log=print) -> dict:
-    """Trains SB3's DQN on 16 C-MuJoCo gym envs, evaluating every `args.eval_every` env steps."""
+def train_sb3(config, args: GymBenchArgs, log=print) -> tuple[MarkClock, dict]:
+    """Trains SB3's DQN on `config.num_envs` MuJoCo (C) gym envs, copying its policy at every mark."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     if args.torch_threads is not None:
         torch.set_num_threads(args.torch_threads)
-    clock = _Clock(evaluator, args.eval_episodes)
+    clock = MarkClock(args.budget_seconds, args.mark_every)
     vec_env = DummyVecEnv([lambda: make_training_env(config)] * config.num_envs)
     model = sb3_dqn(config, vec_env, args.seed)
+    log(f"  sb3: set up after {clock.seconds():.0f} s")
+    next_log = [args.mark_every]
 
-    def policy_fn(obs):
-        return model.predict(obs, deterministic=True)[0]
-
-    class Evaluate(BaseCallback):
-        """Evaluates at the start of a rollout: after the updates on everything collected so far."""
-
-        def _on_rollout_start(self) -> None:
-            steps = self.model.num_timesteps
-            if steps and steps % args.eval_every == 0 and (not clock.curve or clock.curve[-1]["env_steps"] < steps):
-                success = clock.evaluate(steps, policy_fn)
-                log(f"  sb3  {steps:>6} env steps, {clock.train_seconds():6.1f} s: greedy success {success:.1%}")
+    class Marks(BaseCallback):
+        """A new policy after every round of gradient steps (SB3 trains between rollouts); the
+        budget is checked after every vec-env step."""
 
         def _on_step(self) -> bool:
-            return True
+            if clock.seconds() >= next_log[0]:
+                log(f"  sb3:  {self.model.num_timesteps:>7} env steps after {clock.seconds():4.0f} s")
+                next_log[0] += args.mark_every
+            return not clock.over_budget()
 
-    model.learn(total_timesteps=config.total_env_steps, callback=Evaluate())
-    if not clock.curve or clock.curve[-1]["env_steps"] < model.num_timesteps:
-        success = clock.evaluate(model.num_timesteps, policy_fn)
-        log(f"  sb3  {model.num_timesteps:>6} env steps, {clock.train_seconds():6.1f} s: greedy success {success:.1%}")
-    extra = {"grad_steps": int(model._n_updates), "torch_threads": torch.get_num_threads()}
-    return _summary(
-        "SB3 DQN (CnnPolicy, MuJoCo C gym envs)", clock, int(model.num_timesteps), args.target_success, extra
-    )
+        def _on_rollout_start(self) -> None:
+            clock.check(self.model.num_timesteps, sb3_params_to_flax(self.model.q_net))
 
-
-def gym_env_only_rate(config, vec_steps: int = 32) -> float:
-    """Env-steps/s of the SB3 side's `DummyVecEnv` of 16 gym envs with random actions (best of 3)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    vec_env = DummyVecEnv([lambda: make_training_env(config)] * config.num_envs)
-    vec_env.seed(0)
-    vec_env.reset()
-    rng = np.random.default_rng(0)
-    rounds = []
-    for _ in range(3):
-        tick = time.perf_counter()
-        for _ in range(vec_steps):
-            vec_env.step(rng.integers(0, 27, config.num_envs))
-        rounds.append(time.perf_counter() - tick)
-    return config.num_envs * vec_steps / min(rounds)
+    clock.check(0, sb3_params_to_flax(model.q_net))
+    model.learn(total_timesteps=config.total_env_steps, callback=Marks())
+    clock.check(model.num_timesteps, sb3_params_to_flax(model.q_net))
+    clock.finish()
+    return clock, {"grad_steps": int(model._n_updates), "torch_threads": torch.get_num_threads()}
 
 
 # --------------------------------------------------------------------------------------
-# The command
+# Evaluation of every copy, and the report
 # --------------------------------------------------------------------------------------
+def evaluation_env_config(config) -> EnvConfig:
+    """The env every copy is graded on: the preset's task on the servos (MuJoCo (C)'s physics)."""
+    return dataclasses.replace(config.env, instrument="servo")
+
+
+def grade(snapshots: list[Snapshot], values: Callable, env, episodes: int) -> list[dict]:
+    """Greedy success of every snapshot on the same `episodes` starts."""
+    from train.evaluation import Evaluator
+
+    evaluator = Evaluator(env, values)
+    rows = []
+    for snap in snapshots:
+        result = evaluator.evaluate(jax.device_put(snap.params), seed=EVAL_SEED, num_episodes=episodes)
+        rows.append(
+            {
+                "seconds": round(snap.seconds, 1),
+                "env_steps": snap.env_steps,
+                "success_rate": float(np.mean(np.asarray(result.success))),
+            }
+        )
+    return rows
+
+
+def compare(curves: dict[str, list[dict]]) -> dict:
+    """At each mark (every curve's points but its last, the end): who is ahead."""
+    ours, sb3 = curves.get("ours"), curves.get("sb3")
+    if not ours or not sb3:
+        return {}
+    marks = [(a, b) for a, b in zip(ours[:-1], sb3[:-1], strict=True) if a["seconds"] == b["seconds"]]
+    ahead = sum(a["success_rate"] > b["success_rate"] for a, b in marks)
+    return {"marks": len(marks), "ours_ahead": ahead, "at_every_mark": bool(marks) and ahead == len(marks)}
+
+
+def run_gym_bench(args: GymBenchArgs, log=print) -> dict:
+    """Trains the learners of `args` one after the other, grades every copy, returns the report."""
+    import torch
+
+    from mjx_peg.env import make_env
+    from train.evaluation import Evaluator
+
+    config = args.train_config()
+    device = jax.devices()[0]
+    report = {
+        "benchmark": "gym",
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "device": {"jax": f"{device.platform}:{device.device_kind}", "torch": "cpu", "host": _host()},
+        "versions": {
+            name: _version(name) for name in ("jax", "mujoco", "mujoco-mjx", "torch", "stable-baselines3", "gymnasium")
+        },
+        "args": dataclasses.asdict(args),
+        "budget": {"env_steps": config.total_env_steps, "seconds": args.budget_seconds},
+    }
+    clocks, extras = {}, {}
+    for learner in args.learners:
+        log(f"bench gym: {learner}, at most {config.total_env_steps} env steps and {args.budget_seconds:.0f} s")
+        train = train_ours if learner == "ours" else train_sb3
+        clocks[learner], extras[learner] = train(config, args, log)
+    log(f"bench gym: grading every copy on {args.eval_episodes} episodes (the same starts)")
+    env = make_env(evaluation_env_config(config))
+    random_result = Evaluator(env, None).evaluate(None, seed=EVAL_SEED, num_episodes=args.eval_episodes)
+    report["random_policy_success"] = float(np.mean(np.asarray(random_result.success)))
+    curves = {}
+    for learner, clock in clocks.items():
+        curves[learner] = grade(clock.snapshots, _values(learner, config, env), env, args.eval_episodes)
+    report["results"] = [{"learner": name, **extras[name], "curve": curves[name]} for name in curves]
+    report["comparison"] = compare(curves)
+    report["device"]["host"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
+    report["device"]["torch_threads"] = torch.get_num_threads()
+    return report
+
+
+def _values(learner: str, config, env) -> Callable:
+    """`values(params, obs)` of a learner's copies."""
+    from train.networks import QNetwork
+
+    if learner == "ours":
+        from train.ddqn import DDQN
+
+        return DDQN.from_config(config, env.num_actions, config.env.observation_shape).action_values
+    return QNetwork(sb3_network_config(config), env.num_actions).apply
+
+
+def format_report(report: dict) -> str:
+    """The report's table, as printed (at most 80 columns)."""
+    curves = {r["learner"]: r["curve"] for r in report["results"]}
+    names = list(curves)
+    header = f"{'time':>7}" + "".join(f"  {name + ' env steps':>15} {name + ' success':>12}" for name in names)
+    lines = [header]
+    for index in range(max(len(c) for c in curves.values())):
+        row = curves[names[0]][index] if index < len(curves[names[0]]) else None
+        label = "end" if index == len(curves[names[0]]) - 1 else f"{row['seconds']:.0f} s" if row else ""
+        cells = []
+        for name in names:
+            point = curves[name][index] if index < len(curves[name]) else None
+            if point is None:
+                cells.append(f"  {'':>15} {'':>12}")
+                continue
+            steps = f"{point['env_steps']:,}"
+            if label == "end" or index == len(curves[name]) - 1:
+                steps += f" ({point['seconds']:.0f} s)"
+            cells.append(f"  {steps:>15} {point['success_rate']:>12.1%}")
+        lines.append(f"{label:>7}" + "".join(cells))
+    lines.append(f"random policy on the same episodes: {report['random_policy_success']:.1%}")
+    comparison = report.get("comparison")
+    if comparison:
+        verdict = "at every mark" if comparison["at_every_mark"] else "not at every mark"
+        lines.append(f"ours ahead at {comparison['ours_ahead']} of {comparison['marks']} marks ({verdict})")
+    host = report["device"]["host"]
+    lines.append(f"device: {report['device']['jax']} / torch cpu ({report['device']['torch_threads']} threads)")
+    load = f"load {host['load_average']} -> {host['load_average_end']}"
+    lines.append(f"host: {host['cpu']}, {host['cores']} cores, {load}")
+    return "\n".join(lines)
+
+
 def _version(package: str) -> str | None:
     try:
         return importlib.metadata.version(package)
@@ -408,68 +488,6 @@ def _host() -> dict:
     except OSError:
         pass
     return {"cpu": cpu, "cores": os.cpu_count(), "load_average": [round(x, 2) for x in os.getloadavg()]}
-
-
-def run_gym_bench(args: GymBenchArgs, log=print) -> dict:
-    """Runs the learners of `args` one after the other and returns the report."""
-    import torch
-
-    config = bench_config(args.env_steps, args.seed)
-    device = jax.devices()[0]
-    report = {
-        "benchmark": "gym",
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "device": {"jax": f"{device.platform}:{device.device_kind}", "torch": "cpu", "host": _host()},
-        "versions": {
-            name: _version(name) for name in ("jax", "mujoco", "mujoco-mjx", "torch", "stable-baselines3", "gymnasium")
-        },
-        "args": dataclasses.asdict(args),
-        "task": "EnvConfig(render=RenderConfig(image_size=32, supersample=1), success_angle_deg=90, max_steps=25)",
-    }
-    # The evaluator compiles the renderer both sides' C envs share (outside both clocks).
-    evaluator = MujocoPegTransferEnv(config.env)
-    rng = np.random.default_rng(args.seed)
-    random_policy = evaluator.run_policy(lambda obs: rng.integers(0, 27), args.eval_episodes, seed=_EVAL_SEED)
-    report["random_policy_success"] = random_policy.success_rate
-    log(f"bench gym: random policy {random_policy.success_rate:.1%} on the {args.eval_episodes} evaluation episodes")
-    report["results"] = []
-    for learner in args.learners:
-        log(f"bench gym: {learner}, {config.total_env_steps} env steps")
-        run = run_ours if learner == "ours" else run_sb3
-        report["results"].append(run(config, args, evaluator, log))
-    if "sb3" in args.learners:
-        report["gym_env_only_steps_per_s"] = gym_env_only_rate(config)
-    if "ours" in args.learners:
-        report["mjx_env_only_steps_per_s"] = mjx_env_only_rate(config.env, config.num_envs)
-    report["device"]["host"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
-    report["device"]["torch_threads"] = torch.get_num_threads()
-    return report
-
-
-def format_report(report: dict) -> str:
-    """The report's table, as printed."""
-    target = report["args"]["target_success"]
-    lines = [
-        f"{'learner':<42} {'s to ' + format(target, '.0%'):>8} {'steps to':>8} {'final':>6} {'best':>6} "
-        f"{'train s':>8} {'env-steps/s':>11}",
-    ]
-    for r in report["results"]:
-        to_target = "-" if r["seconds_to_target"] is None else f"{r['seconds_to_target']:.1f}"
-        steps = "-" if r["env_steps_to_target"] is None else str(r["env_steps_to_target"])
-        lines.append(
-            f"{r['learner']:<42} {to_target:>8} {steps:>8} {r['final_success']:>6.1%} {r['best_success']:>6.1%} "
-            f"{r['train_seconds']:>8.1f} {r['env_steps_per_s']:>11.0f}"
-        )
-    lines.append(f"random policy success: {report['random_policy_success']:.1%}")
-    for key, label in (("mjx_env_only_steps_per_s", "MJX, 16 envs, jit scan"), ("gym_env_only_steps_per_s", "gym")):
-        if key in report:
-            lines.append(f"env only, random actions ({label}): {report[key]:,.0f} env-steps/s")
-    host = report["device"]["host"]
-    lines.append(
-        f"device: {report['device']['jax']} / torch cpu ({report['device']['torch_threads']} threads); {host['cpu']}, "
-        f"{host['cores']} cores, load average {host['load_average']} -> {host['load_average_end']}"
-    )
-    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -118,36 +118,126 @@ def test_benchmark_maps_our_settings_onto_sb3(one_torch_thread):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from benchmarks import gym_peer
+    from train.losses import learning_rewards
     from train.networks import QNetwork
 
-    config = gym_peer.bench_config(6144)
-    assert config.env == gym_peer.BENCH_ENV
-    vec_env = DummyVecEnv([lambda: gym_peer.make_training_env(config)] * 2)
-    model = gym_peer.sb3_dqn(dataclasses.replace(config, num_envs=2, batch_size=4), vec_env, seed=0)
-    assert model.gamma == 0.8 and model.batch_size == 4 and model.learning_starts == 1024
-    assert model.train_freq.frequency == 16 and model.gradient_steps == round(0.25 * 2 * 16)
-    assert model.target_update_interval == 800 and model.tau == 1.0 and model.max_grad_norm == 10.0
+    config = gym_peer.GymBenchArgs().train_config()  # the cpu preset: the README's main command
+    small = dataclasses.replace(config, num_envs=2, batch_size=4)
+    vec_env = DummyVecEnv([lambda: gym_peer.make_training_env(small)] * 2)
+    model = gym_peer.sb3_dqn(small, vec_env, seed=0)
+    assert model.gamma == config.gamma and model.n_steps == config.n_step == 3 and model.batch_size == 4
+    assert model.learning_starts == config.learning_starts and model.buffer_size == config.buffer_size
+    assert model.train_freq.frequency == config.rollout_steps
+    assert model.gradient_steps == round(config.replay_ratio * 2 * config.rollout_steps)
+    assert model.target_update_interval == round(config.target_period / config.replay_ratio)
+    assert model.tau == 1.0 and model.max_grad_norm == config.max_grad_norm
     assert model.exploration_schedule(1.0) == 1.0
-    assert model.exploration_schedule(1.0 - 6000 / 6144) == pytest.approx(0.05)
-    assert model.policy.optimizer.defaults["eps"] == 1e-8 and model.policy.optimizer.defaults["lr"] == 5e-4
-    # The same layers and sizes as our Q-network.
+    remaining = 1.0 - config.epsilon_decay_steps / config.total_env_steps
+    assert model.exploration_schedule(remaining) == pytest.approx(config.epsilon_end)
+    # Adam's step size falls linearly from the preset's start to its end, as ours does.
+    assert model.lr_schedule(1.0) == pytest.approx(config.learning_rate)
+    assert model.lr_schedule(0.0) == pytest.approx(config.learning_rate_end)
+    assert model.policy.optimizer.defaults["eps"] == 1e-8
+    # The same torso and sizes as our Q-network without the dueling head.
+    network = gym_peer.sb3_network_config(config)
+    assert not network.dueling and network.conv_features == config.network.conv_features
     theirs = sum(p.numel() for p in model.q_net.parameters())
-    params = QNetwork(config.network, 27).init(jax.random.PRNGKey(0), np.zeros((1, 32, 32, 4), np.uint8))
+    params = QNetwork(network, 27).init(jax.random.PRNGKey(0), np.zeros((1, 64, 64, 4), np.uint8))
     assert theirs == sum(x.size for x in jax.tree.leaves(params))
-    # The rewards the learner sees: Eq. 1, masked across a wall change, clipped, scaled.
-    vec_env.reset()
+    # The rewards SB3 learns from are the trainer's, computed from the same step.
+    obs = vec_env.reset()
+    before = [dict(env._last) for env in vec_env.envs]
     _, rewards, _, infos = vec_env.step(np.array([0, 26]))
-    for reward, info in zip(rewards, infos, strict=True):
-        assert reward == pytest.approx(np.clip(info["eq1_reward"], -100, 100) * 0.01, abs=1e-6)
-    assert gym_peer.paper_learning_reward(config, 8100.0, wall_switch=False) == pytest.approx(1.0)
-    assert gym_peer.paper_learning_reward(config, 8100.0, wall_switch=True) == 0.0
-    with pytest.raises(ValueError, match="reward_transform"):
-        gym_peer.paper_learning_reward(dataclasses.replace(config, reward_transform="signed_sqrt"), 1.0, False)
+    for reward, info, last in zip(rewards, infos, before, strict=True):
+        expected = learning_rewards(
+            config,
+            np.float64(info["eq1_reward"]),
+            np.bool_(False),
+            np.float64(last["distance_mm"] - info["distance_mm"]),
+            np.float64(last["angle_error_deg"] - info["angle_error_deg"]),
+            np.bool_(info["is_success"]),
+        )
+        assert reward == pytest.approx(float(expected), abs=1e-5)
+    gain = before[0]["distance_mm"] - infos[0]["distance_mm"]
+    gain += config.angle_weight * (before[0]["angle_error_deg"] - infos[0]["angle_error_deg"])
+    assert rewards[0] == pytest.approx(gain * config.reward_scale, abs=1e-5)  # not the goal: no bonus
+    assert obs.shape == (2, 64, 64, 4)
+
+
+def test_sb3_q_network_converts_to_ours(one_torch_thread):
+    """The converted parameters give our QNetwork SB3's action values, frame for frame."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from benchmarks import gym_peer
+    from train.networks import QNetwork
+
+    config = dataclasses.replace(gym_peer.GymBenchArgs().train_config(), num_envs=1, batch_size=4)
+    model = gym_peer.sb3_dqn(config, DummyVecEnv([lambda: gym_peer.make_training_env(config)]), seed=3)
+    frames = np.random.default_rng(0).integers(0, 256, (5, 64, 64, 4), dtype=np.uint8)
+    with torch.no_grad():  # SB3's q_net scales the channel-first frames by 1/255 itself
+        theirs = model.q_net(torch.as_tensor(frames.transpose(0, 3, 1, 2))).numpy()
+    ours = QNetwork(gym_peer.sb3_network_config(config), 27).apply(gym_peer.sb3_params_to_flax(model.q_net), frames)
+    np.testing.assert_allclose(np.asarray(ours), theirs, rtol=1e-4, atol=1e-5)
+    assert np.ptp(theirs) > 0  # not a constant network
+    assert not np.array_equal(np.argmax(theirs, -1), np.zeros(5))  # nor a constant action
+
+
+def test_marks_take_the_policy_each_learner_had_then():
+    from benchmarks.gym_peer import MarkClock
+
+    now = [0.0]
+    clock = MarkClock(budget_seconds=100.0, mark_every=30.0, now=lambda: now[0])
+    clock.check(0, "init")
+    now[0] = 40.0  # the first update ends after the mark of 30 s: 30 s had the initial policy
+    clock.check(10, "a")
+    now[0] = 95.0  # 60 s and 90 s passed during the second update
+    clock.check(20, "b")
+    assert [(s.seconds, s.env_steps, s.params) for s in clock.snapshots] == [
+        (30, 0, "init"),
+        (60, 10, "a"),
+        (90, 10, "a"),
+    ]
+    now[0] = 130.0  # an update that ends past the budget comes too late
+    clock.check(30, "c")
+    assert clock.over_budget()
+    clock.finish()
+    assert [(s.seconds, s.env_steps, s.params) for s in clock.snapshots[3:]] == [(100.0, 20, "b")]
+    # A learner done early keeps its last policy for the marks left; the end is when it stopped.
+    now[0] = 0.0
+    early = MarkClock(budget_seconds=100.0, mark_every=30.0, now=lambda: now[0])
+    early.check(0, "init")
+    now[0] = 50.0
+    early.check(10, "a")
+    early.finish()
+    assert [(s.seconds, s.params) for s in early.snapshots] == [(30, "init"), (60, "a"), (90, "a"), (50.0, "a")]
+
+
+def test_benchmark_compares_at_equal_marks():
+    from benchmarks.gym_peer import compare
+
+    def curve(*rates):
+        return [{"seconds": 60.0 * (i + 1), "success_rate": r} for i, r in enumerate(rates)]
+
+    assert compare({"ours": curve(0.5, 0.9, 0.9), "sb3": curve(0.2, 0.3, 0.3)}) == {
+        "marks": 2,
+        "ours_ahead": 2,
+        "at_every_mark": True,
+    }
+    assert compare({"ours": curve(0.1, 0.9, 0.9), "sb3": curve(0.2, 0.3, 0.3)})["ours_ahead"] == 1
+    assert compare({"ours": curve(0.1, 0.9, 0.9), "sb3": curve(0.2, 0.3, 0.3)})["at_every_mark"] is False
+    assert compare({"ours": curve(0.5)}) == {}
 
 
 def test_benchmark_arguments_are_checked():
     from benchmarks.gym_peer import GymBenchArgs
 
-    for field, value in (("env_steps", 100), ("eval_every", 0), ("target_success", 1.5), ("learners", ("x",))):
+    for field, value in (
+        ("preset", "laptop"),
+        ("budget_seconds", 0.0),
+        ("mark_every", 700.0),
+        ("eval_episodes", 0),
+        ("env_steps", 0),
+        ("learners", ("x",)),
+    ):
         with pytest.raises(ValueError, match=field):
             GymBenchArgs(**{field: value})

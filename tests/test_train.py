@@ -53,6 +53,24 @@ def test_epoch_counters(tiny_config, tiny_history):
     assert logs[0].finished.shape == (cfg.rollout_steps, cfg.num_envs)
 
 
+def test_total_gradient_steps_counts_the_runs_steps(tiny_config, tiny_history):
+    three_epochs = dataclasses.replace(tiny_config, total_env_steps=3 * tiny_config.steps_per_epoch)
+    assert three_epochs.total_gradient_steps == int(tiny_history["states"][3].grad_steps) == 4
+
+
+def test_learning_rate_falls_linearly_to_its_end(tiny_config):
+    from train.ddqn import learning_rate
+
+    assert learning_rate(tiny_config) == tiny_config.learning_rate  # constant by default
+    config = dataclasses.replace(tiny_config, learning_rate=1e-3, learning_rate_end=1e-4)
+    schedule, total = learning_rate(config), config.total_gradient_steps
+    assert float(schedule(0)) == pytest.approx(1e-3)
+    assert float(schedule(total // 2)) == pytest.approx(1e-3 - 0.9e-3 * (total // 2) / total)
+    assert float(schedule(total)) == pytest.approx(1e-4) and float(schedule(total + 10)) == pytest.approx(1e-4)
+    with pytest.raises(ValueError, match="learning_rate_end"):
+        dataclasses.replace(tiny_config, learning_rate_end=1.0)
+
+
 def test_params_change_only_when_learning(tiny_history):
     states = tiny_history["states"]
     assert tree_equal(states[1].params, states[0].params)

@@ -81,7 +81,11 @@ class TrainConfig:
     batch_size: int = 128
     """Transitions per gradient step."""
     learning_rate: float = 3e-4
-    """Adam's step size."""
+    """Adam's step size (at the first gradient step, with `learning_rate_end`)."""
+    learning_rate_end: float | None = None
+    """Adam's step size at the run's last gradient step, reached linearly from `learning_rate`
+    over `total_gradient_steps` (None: constant). A step size that falls as a fixed budget ends
+    keeps the last policies from jumping between good and bad ones."""
     max_grad_norm: float = 10.0
     """Gradients are clipped to this global norm."""
     gamma: float = 0.95
@@ -150,6 +154,11 @@ class TrainConfig:
         _require(self.learning_starts >= 0, "learning_starts", "must be non-negative")
         _require(self.replay_ratio > 0, "replay_ratio", "must be positive")
         _require(self.learning_rate > 0, "learning_rate", "must be positive")
+        _require(
+            self.learning_rate_end is None or 0 <= self.learning_rate_end <= self.learning_rate,
+            "learning_rate_end",
+            "must be None or in [0, learning_rate]",
+        )
         _require(self.max_grad_norm > 0, "max_grad_norm", "must be positive")
         _require(0.0 <= self.gamma < 1.0, "gamma", "must be in [0, 1)")
         _require(self.n_step >= 1, "n_step", "must be at least 1")
@@ -191,11 +200,28 @@ class TrainConfig:
         """Epochs in the run."""
         return -(-self.total_env_steps // self.steps_per_epoch)
 
+    @property
+    def total_gradient_steps(self) -> int:
+        """Gradient steps in the run: `updates_per_epoch` in every epoch e (from 1) that ends with
+        `learning_starts` env steps collected (e * steps_per_epoch) and `batch_size` whole
+        windows of frame_stack + n_step frames in the replay ((e * rollout_steps - window + 1)
+        per env), the condition `Trainer` learns on."""
+        window = self.env.render.frame_stack + self.n_step
+        epoch = 1
+        while epoch <= self.num_epochs and (
+            epoch * self.steps_per_epoch < self.learning_starts
+            or (epoch * self.rollout_steps - window + 1) * self.num_envs < self.batch_size
+        ):
+            epoch += 1
+        return self.updates_per_epoch * (self.num_epochs - epoch + 1)
+
 
 PRESETS: dict[str, TrainConfig] = {
     # The README's main command, sized for a 2-core CPU: 64x64 frames on the kinematic
     # instrument, a network whose convolutions run as matrix products ("im2col") with a dueling
-    # head, 3-step returns, the auxiliary loss, DrQ's shift of 4 pixels and a success bonus of 100.
+    # head, 3-step returns, the auxiliary loss, DrQ's shift of 4 pixels and a success bonus of 100;
+    # 96 envs feed 64 gradient steps an epoch (the 2-core CPU's cost is the gradient steps; env
+    # steps are cheap), with Adam's step size falling from 1e-3 to 0 over the run.
     "cpu": TrainConfig(
         env=EnvConfig(render=RenderConfig(image_size=64, supersample=2), instrument="kinematic"),
         network=NetworkConfig(
@@ -206,20 +232,21 @@ PRESETS: dict[str, TrainConfig] = {
             conv_impl="im2col",
             dueling=True,
         ),
-        num_envs=32,
+        num_envs=96,
         rollout_steps=8,
-        total_env_steps=64_000,
-        replay_ratio=1 / 4,
-        buffer_size=50_000,
+        total_env_steps=192_000,
+        replay_ratio=1 / 12,
+        buffer_size=150_000,
         learning_starts=2_048,
         batch_size=64,
         learning_rate=1e-3,
+        learning_rate_end=0.0,
         target_period=250,
         n_step=3,
         aux_weight=1.0,
         augment_pad=4,
         success_bonus=100.0,
-        epsilon_decay_steps=10_000,
+        epsilon_decay_steps=30_000,
         eval_every=50,
         eval_envs=256,
         checkpoint_every=50,

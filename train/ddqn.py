@@ -40,6 +40,14 @@ class DDQNMetrics(NamedTuple):
     q_mean: jax.Array  # mean online value of the batch's observations, all actions
 
 
+def learning_rate(config: TrainConfig) -> float | optax.Schedule:
+    """Adam's step size: `learning_rate`, or linear from it to `learning_rate_end` over the
+    run's gradient steps (Adam's own count, so a resumed run goes on where it was)."""
+    if config.learning_rate_end is None:
+        return config.learning_rate
+    return optax.linear_schedule(config.learning_rate, config.learning_rate_end, config.total_gradient_steps)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class DDQN:
     """Double DQN with the hyperparameters of a `TrainConfig` (see the module docstring)."""
@@ -59,7 +67,7 @@ class DDQN:
         return cls(
             config=config,
             network=QNetwork(config.network, num_actions, aux_outputs=aux_size),
-            optimizer=optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate)),
+            optimizer=optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(learning_rate(config))),
             epsilon=optax.linear_schedule(config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps),
             observation_shape=tuple(observation_shape),
             aux_size=aux_size,
