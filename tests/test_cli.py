@@ -100,7 +100,10 @@ def test_the_readme_main_command_trains_its_first_epochs_in_a_new_run_folder(tmp
     (run,) = (tmp_path / "runs").iterdir()
     assert re.fullmatch(r"cpu-\d{8}-\d{6}", run.name)
     out = result.stdout
-    assert f"mjx-peg train: run folder runs/{run.name}\n32 envs on 1 cpu device(s)" in out
+    from train.config import PRESETS
+
+    num_envs = PRESETS["cpu"].num_envs
+    assert f"mjx-peg train: run folder runs/{run.name}\n{num_envs} envs on 1 cpu device(s)" in out
     assert "compiling the training programs" in out and "compiled in" in out
     assert f"run runs/{run.name}: 2 epochs" in out
     assert re.search(r"random policy success rate: \d+\.\d% \(256 episodes\)", out)
