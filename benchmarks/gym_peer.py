@@ -445,19 +445,14 @@ def format_report(report: dict) -> str:
     names = list(curves)
     header = f"{'time':>7}" + "".join(f"  {name + ' env steps':>15} {name + ' success':>12}" for name in names)
     lines = [header]
-    for index in range(max(len(c) for c in curves.values())):
-        row = curves[names[0]][index] if index < len(curves[names[0]]) else None
-        label = "end" if index == len(curves[names[0]]) - 1 else f"{row['seconds']:.0f} s" if row else ""
+    rows = list(zip(*curves.values(), strict=True))  # every learner has the same marks, then its end
+    for index, points in enumerate(rows):
+        end = index == len(rows) - 1
         cells = []
-        for name in names:
-            point = curves[name][index] if index < len(curves[name]) else None
-            if point is None:
-                cells.append(f"  {'':>15} {'':>12}")
-                continue
-            steps = f"{point['env_steps']:,}"
-            if label == "end" or index == len(curves[name]) - 1:
-                steps += f" ({point['seconds']:.0f} s)"
+        for point in points:
+            steps = f"{point['env_steps']:,}" + (f" ({point['seconds']:.0f} s)" if end else "")
             cells.append(f"  {steps:>15} {point['success_rate']:>12.1%}")
+        label = "end" if end else f"{points[0]['seconds']:.0f} s"
         lines.append(f"{label:>7}" + "".join(cells))
     lines.append(f"random policy on the same episodes: {report['random_policy_success']:.1%}")
     comparison = report.get("comparison")

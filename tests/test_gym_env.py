@@ -1,8 +1,9 @@
 """The Gymnasium env: registration, Gymnasium's env checker, semantics, a short SB3 run, and the
-benchmark's mapping of our trainer's settings onto SB3's DQN.
+benchmark's mapping of our trainer's settings onto SB3's DQN, its conversion of SB3's Q-network
+to ours, and its marks.
 
-Every env here has the default task's static config (64x64 frames) except the benchmark's
-(32x32), so the C runtime's helpers compile twice at most; no MJX step is compiled.
+Every env here has 64x64 frames (the default task's, or the `cpu` preset's in the benchmark's
+tests); no MJX step is compiled.
 """
 
 import dataclasses
