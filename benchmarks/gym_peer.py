@@ -167,13 +167,13 @@ def train_ours(config, args: GymBenchArgs, log=print) -> tuple[MarkClock, dict]:
     trainer = Trainer(config, devices=jax.local_devices()[:1])
     compile_seconds = trainer.compile()  # as `mjx-peg train` does: the programs in threads
     state = trainer.init()
-    clock.check(0, jax.device_get(state.learner.params))
+    clock.check(0, jax.device_get(state.learner.policy_params))
     log(f"  ours: compiled after {clock.seconds():.0f} s")
     next_log = args.mark_every
     while int(state.env_steps) < config.total_env_steps and not clock.over_budget():
         state, _ = trainer.epoch(state)
         jax.block_until_ready(state.learner.params)
-        clock.check(int(state.env_steps), jax.device_get(state.learner.params))
+        clock.check(int(state.env_steps), jax.device_get(state.learner.policy_params))
         if clock.seconds() >= next_log:
             log(f"  ours: {int(state.env_steps):>7} env steps after {clock.seconds():4.0f} s")
             next_log += args.mark_every

@@ -112,6 +112,42 @@ def test_target_update_counts_gradient_steps(tiny_config, tiny_history, target_u
                 np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7)
 
 
+def test_the_policy_average_follows_the_online_weights_and_is_what_a_run_exports(
+    tiny_config, tiny_trainer, tiny_history, tmp_path
+):
+    """With policy_average_tau, each gradient step moves the average a step tau towards the new
+    online weights; evaluations grade and export the average. Without it, the online weights."""
+    from train.logs import RunLog
+    from train.run_evaluations import RunEvaluations
+
+    start = tiny_history["states"][2]
+    assert start.learner.average_params is None and start.learner.policy_params is start.learner.params
+    cfg = dataclasses.replace(tiny_config, policy_average_tau=0.25)
+    trainer = Trainer(cfg)
+    fresh = trainer.algorithm.init(jax.random.PRNGKey(0))
+    assert tree_equal(fresh.average_params, fresh.params)
+    update = jax.jit(trainer.algorithm.update)
+    sample = jax.jit(trainer.replay.sample, static_argnums=2)
+    learner = start.learner.replace(average_params=start.learner.target_params)  # unlike params
+    for step in (3, 4):
+        average = learner.average_params
+        batch = sample(start.replay, jax.random.PRNGKey(step), cfg.batch_size)
+        learner, _ = update(learner, batch, jax.random.PRNGKey(100 + step))
+        expected = jax.tree.map(lambda p, a: 0.25 * p + 0.75 * a, learner.params, average)
+        for x, y in zip(jax.tree.leaves(learner.policy_params), jax.tree.leaves(expected), strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-7)
+    assert not tree_equal(learner.policy_params, learner.params)
+    log = RunLog(tmp_path)
+    try:
+        evaluations = RunEvaluations(tiny_trainer, tmp_path, log, 0.0, lambda *a: None)
+        evaluations.due(dataclasses.replace(start, learner=learner), loss=0.5, epsilon=0.1, rate=1.0, last_epoch=2)
+    finally:
+        log.close()
+    assert tree_equal(load_policy(tmp_path / "policy").params, jax.device_get(learner.average_params))
+    with pytest.raises(ValueError, match="policy_average_tau"):
+        dataclasses.replace(tiny_config, policy_average_tau=0.0)
+
+
 def test_the_two_program_epoch_is_the_one_program_epoch(tiny_trainer, tiny_history):
     # Epoch 2 is the first that learns; the reference runs both halves in one program.
     state = jax.device_put(tiny_history["states"][1])

@@ -20,8 +20,10 @@ class LearnerState(Protocol):
     """An algorithm's state: networks, optimizer state, counters."""
 
     params: Any
-    """The policy's parameters: what `act` and `action_values` take, what evaluations grade
-    and what a run exports."""
+    """The online parameters: what the rollout's `act` takes."""
+    policy_params: Any
+    """The policy's parameters (the same structure): what `action_values` takes, what
+    evaluations grade and what a run exports; `params` itself or an average of it."""
     grad_steps: jax.Array
     """int32, gradient steps so far."""
 

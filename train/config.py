@@ -126,6 +126,11 @@ class TrainConfig:
     """Gradient steps between hard target copies."""
     polyak_tau: float = 0.005
     """Step of the Polyak average, with target_update="polyak"."""
+    policy_average_tau: float | None = None
+    """Step of an exponential moving average of the online weights, updated after every
+    gradient step, that the greedy evaluations grade and a run exports (weight averaging, as
+    in Nikishin et al. 2018 for DQN); None: the online weights themselves. The rollout always
+    acts with the online weights, and the targets come from the target network."""
     huber_delta: float = 1.0
     """Delta of the Huber loss on the TD error."""
     epsilon_start: float = 1.0
@@ -175,6 +180,11 @@ class TrainConfig:
         _require(self.success_bonus >= 0, "success_bonus", "must be non-negative")
         _require(self.target_update in ("hard", "polyak"), "target_update", "must be 'hard' or 'polyak'")
         _require(0.0 < self.polyak_tau <= 1.0, "polyak_tau", "must be in (0, 1]")
+        _require(
+            self.policy_average_tau is None or 0.0 < self.policy_average_tau <= 1.0,
+            "policy_average_tau",
+            "must be None or in (0, 1]",
+        )
         _require(self.huber_delta > 0, "huber_delta", "must be positive")
         _require(0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0, "epsilon_start", "need 0 <= end <= start <= 1")
         window = self.env.render.frame_stack + self.n_step

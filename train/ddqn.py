@@ -3,7 +3,8 @@
 An online Q-network acts epsilon-greedily and learns from replayed (n-step) transitions
 towards Double Q targets of a target network (`train.losses`), copied from it every
 `target_period` gradient steps or Polyak-averaged; optionally with DrQ's random shift of the
-observations (`train.augment`) and an auxiliary regression head (`train.auxiliary`).
+observations (`train.augment`), an auxiliary regression head (`train.auxiliary`) and a moving
+average of the online weights as the policy that evaluations grade and runs export.
 """
 
 from __future__ import annotations
@@ -31,6 +32,13 @@ class DDQNState:
     target_params: dict
     opt_state: optax.OptState
     grad_steps: jax.Array  # int32
+    average_params: dict | None = None
+    """The moving average of `params` (`TrainConfig.policy_average_tau`); None without one."""
+
+    @property
+    def policy_params(self) -> dict:
+        """What evaluations grade and a run exports: `average_params` if kept, else `params`."""
+        return self.params if self.average_params is None else self.average_params
 
 
 class DDQNMetrics(NamedTuple):
@@ -74,7 +82,7 @@ class DDQN:
         )
 
     def init(self, key: jax.Array) -> DDQNState:
-        """Fresh online parameters, the target a copy of them."""
+        """Fresh online parameters; the target (and the moving average, if kept) a copy of them."""
         obs = jnp.zeros((1, *self.observation_shape), jnp.uint8)
         params = self.network.init(key, obs, with_aux=self.aux_size > 0)
         return DDQNState(
@@ -82,6 +90,7 @@ class DDQN:
             target_params=params,
             opt_state=self.optimizer.init(params),
             grad_steps=jnp.zeros((), jnp.int32),
+            average_params=None if self.config.policy_average_tau is None else params,
         )
 
     def action_values(self, params, obs: jax.Array) -> jax.Array:
@@ -121,7 +130,8 @@ class DDQN:
         return loss, jnp.mean(q)
 
     def update(self, state: DDQNState, batch: Batch, key: jax.Array) -> tuple[DDQNState, DDQNMetrics]:
-        """One Adam step on `loss`, then the target update of the new gradient step count."""
+        """One Adam step on `loss`, then the target update of the new gradient step count and
+        the moving average's step."""
         cfg = self.config
         (loss, q_mean), grads = jax.value_and_grad(self.loss, has_aux=True)(
             state.params, state.target_params, batch, key
@@ -133,5 +143,14 @@ class DDQN:
             target_params = optax.periodic_update(params, state.target_params, grad_steps, cfg.target_period)
         else:
             target_params = optax.incremental_update(params, state.target_params, cfg.polyak_tau)
-        new_state = DDQNState(params=params, target_params=target_params, opt_state=opt_state, grad_steps=grad_steps)
+        average_params = state.average_params
+        if average_params is not None:
+            average_params = optax.incremental_update(params, average_params, cfg.policy_average_tau)
+        new_state = DDQNState(
+            params=params,
+            target_params=target_params,
+            opt_state=opt_state,
+            grad_steps=grad_steps,
+            average_params=average_params,
+        )
         return new_state, DDQNMetrics(loss=loss, q_mean=q_mean)

@@ -214,7 +214,7 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
     random_success = None
     if random_baseline:
         random_success = random_policy_success(
-            trainer, config.seed + BASELINE_SEED, config.eval_envs, params=state.learner.params
+            trainer, config.seed + BASELINE_SEED, config.eval_envs, params=state.learner.policy_params
         )
     best_regraded = None
     if evaluations.best_params is not None:  # graded again on fresh episodes: its own figure was the best of several

@@ -85,7 +85,7 @@ class RunEvaluations:
         recent success rate (None: too few ended)."""
         epoch = int(state.epoch)
         wait = epoch < last_epoch and self.trainer.evaluation_compiling()
-        params = jax.tree.map(jnp.copy, state.learner.params) if wait else state.learner.params
+        params = jax.tree.map(jnp.copy, state.learner.policy_params) if wait else state.learner.policy_params
         self._waiting.append(
             _Due(
                 epoch=epoch,
