@@ -14,7 +14,7 @@ set-up included, one after the other on the same machine.
   layer, not dueling), replay size, batch, the learning rate and its linear decay, Adam's
   epsilon, gradient clip, Huber loss, discount, n-step returns, exploration schedule, learning
   start, `train_freq=rollout_steps` vec-env steps with the epoch's gradient steps (the same
-  replay ratio), the target copied every `target_period / replay_ratio` env steps, and the
+  replay ratio), the target update (`sb3_target_update`), and the
   learner's reward (`train.losses.learning_rewards` of the same step). What SB3 does not have:
   Double DQN's target (its target takes the max of the target network), DrQ's shift, the
   auxiliary loss and the dueling head.
@@ -281,11 +281,26 @@ def make_training_env(config):
     return LearningReward(PegTransferGymEnv(config.env))
 
 
+def sb3_target_update(config) -> tuple[float, int]:
+    """SB3's `tau` and `target_update_interval` (env steps) for `config`'s target update.
+
+    SB3 updates its target after vec-env steps, not after gradient steps: a hard copy every
+    `target_period` gradient steps is one every `target_period / replay_ratio` env steps; a
+    Polyak step of tau after each gradient step is, after each vec-env step (`num_envs *
+    replay_ratio` gradient steps), one step of `1 - (1 - tau) ** (num_envs * replay_ratio)`.
+    """
+    if config.target_update == "hard":
+        return 1.0, round(config.target_period / config.replay_ratio)
+    gradient_steps_per_vec_step = config.num_envs * config.replay_ratio
+    return 1.0 - (1.0 - config.polyak_tau) ** gradient_steps_per_vec_step, config.num_envs
+
+
 def sb3_dqn(config, vec_env, seed: int):
     """`stable_baselines3.DQN("CnnPolicy")` with the settings closest to `config`'s."""
     from stable_baselines3 import DQN
 
     steps_per_update = config.num_envs * config.rollout_steps
+    tau, target_update_interval = sb3_target_update(config)
     start, end = config.learning_rate, config.learning_rate_end
 
     def learning_rate(progress_remaining: float) -> float:  # SB3's: 1 at the start, 0 at the end
@@ -298,8 +313,8 @@ def sb3_dqn(config, vec_env, seed: int):
         buffer_size=config.buffer_size,
         learning_starts=config.learning_starts,
         batch_size=config.batch_size,
-        tau=1.0,  # a hard copy ...
-        target_update_interval=round(config.target_period / config.replay_ratio),  # ... every target_period updates
+        tau=tau,
+        target_update_interval=target_update_interval,
         gamma=config.gamma,
         n_steps=config.n_step,
         train_freq=(config.rollout_steps, "step"),  # vec-env steps: num_envs * rollout_steps transitions
