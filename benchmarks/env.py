@@ -18,11 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import importlib.metadata
 import json
 import os
 import pathlib
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -33,6 +31,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from benchmarks.host import cpu_model, package_version
 from mjx_peg.config import INSTRUMENTS, EnvConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import geom_poses
@@ -295,24 +294,6 @@ def _figures(run: _Run, num_envs: int) -> dict:
     }
 
 
-def _version(package: str) -> str | None:
-    try:
-        return importlib.metadata.version(package)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def host_cpu() -> str:
-    """The host CPU's model name (from /proc/cpuinfo where there is one)."""
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print) -> dict:
     """Times our env step and the mjx.ray baseline at each batch size; returns the report."""
     backend = jax.default_backend()
@@ -329,9 +310,9 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         "backend": backend,
         "device_kind": jax.devices()[0].device_kind,
         "device_count": jax.device_count(),
-        "host_cpu": host_cpu(),
+        "host_cpu": cpu_model(),
         "host_cores": os.cpu_count(),
-        "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__, "mujoco-mjx": _version("mujoco-mjx")},
+        "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__, "mujoco-mjx": package_version("mujoco-mjx")},
         "env": {
             "layout": config.layout,
             "instrument": config.instrument,

@@ -34,11 +34,9 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import importlib.metadata
 import json
 import os
 import pathlib
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -46,6 +44,7 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
+from benchmarks.host import host_summary, package_version
 from mjx_peg.config import EnvConfig
 
 EVAL_SEED = 20261213
@@ -417,9 +416,10 @@ def run_gym_bench(args: GymBenchArgs, log=print) -> dict:
     report = {
         "benchmark": "gym",
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "device": {"jax": f"{device.platform}:{device.device_kind}", "torch": "cpu", "host": _host()},
+        "device": {"jax": f"{device.platform}:{device.device_kind}", "torch": "cpu", "host": host_summary()},
         "versions": {
-            name: _version(name) for name in ("jax", "mujoco", "mujoco-mjx", "torch", "stable-baselines3", "gymnasium")
+            name: package_version(name)
+            for name in ("jax", "mujoco", "mujoco-mjx", "torch", "stable-baselines3", "gymnasium")
         },
         "args": dataclasses.asdict(args),
         "budget": {"env_steps": config.total_env_steps, "seconds": args.budget_seconds},
@@ -479,25 +479,6 @@ def format_report(report: dict) -> str:
     load = f"load {host['load_average']} -> {host['load_average_end']}"
     lines.append(f"host: {host['cpu']}, {host['cores']} cores, {load}")
     return "\n".join(lines)
-
-
-def _version(package: str) -> str | None:
-    try:
-        return importlib.metadata.version(package)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def _host() -> dict:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "load_average": [round(x, 2) for x in os.getloadavg()]}
 
 
 def main(argv: list[str] | None = None) -> int:

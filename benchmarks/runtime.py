@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from benchmarks.env import host_cpu
+from benchmarks.host import cpu_model
 from mjx_peg.usage import ArgumentParser
 
 
@@ -172,7 +172,7 @@ def run_bench(
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": {
             "cpu_count": os.cpu_count(),
-            "processor": host_cpu(),
+            "processor": cpu_model(),
             "load_average": [round(v, 2) for v in os.getloadavg()],
             "python": platform.python_version(),
             "mujoco": mujoco.__version__,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import re
@@ -83,7 +84,8 @@ def test_eval_of_a_run_folder_grades_its_best_policy_and_says_so(tmp_path, capsy
     shipped = ROOT / "checkpoints" / "ddqn-cpu"
     assert main(["eval", str(shipped), "--episodes", "6"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith(f"policy: {shipped / 'policy'}\n  epoch 150, ")
+    epoch = json.loads((shipped / "policy" / "policy.json").read_text())["metadata"]["epoch"]
+    assert out.startswith(f"policy: {shipped / 'policy'}\n  epoch {epoch}, ")
     assert "greedy policy: compiling and running 6 episodes ... " in out
     assert re.search(r"greedy policy success rate: \d+\.\d% \(6 episodes\)", out)
 

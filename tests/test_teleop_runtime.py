@@ -497,8 +497,9 @@ def test_bench_reports_latency_and_real_time_factor(policy, autopilot):
 
 
 SHIPPED_POLICY = pathlib.Path(__file__).resolve().parents[1] / "checkpoints" / "ddqn-cpu"
-# A start from which the shipped policy reaches the coarse goal (it does from about half of
-# random starts): the trial exercises the handover, not the policy's success rate.
+# A start from which the shipped policy reaches the coarse goal (it does from 99 of the 100
+# seeded starts of `mjx-peg bench runtime`): the trial exercises the handover, not the policy's
+# success rate.
 HANDOVER_TRIAL = dataclasses.replace(TRIAL, ring_yaw_deg=160.0)
 
 

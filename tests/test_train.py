@@ -318,14 +318,17 @@ LEARNING_JOB = textwrap.dedent(
     }))
     """
 )
-# The same budget with the presets' pieces: 3-step returns, the auxiliary loss, the dueling
-# head, DrQ's shift (2 pixels of 32, the presets' 4 of 64) and a success bonus of 100.
+# The same budget with the cpu preset's pieces: 3-step returns, the auxiliary loss, the dueling
+# head, DrQ's shift (2 pixels of 32, the presets' 4 of 64), a success bonus of 100 and the
+# Polyak-averaged target (the gpu preset has all but the last).
 PIECES_CONFIG = dataclasses.replace(
     LEARNING_CONFIG,
     n_step=3,
     aux_weight=1.0,
     augment_pad=2,
     success_bonus=100.0,
+    target_update="polyak",
+    polyak_tau=0.005,
     network=dataclasses.replace(LEARNING_CONFIG.network, dueling=True),
 )
 # Started with the session (conftest.background_jobs), so they compile beside the other tests.
@@ -372,7 +375,7 @@ def test_the_presets_pieces_learn_the_task_to_the_end(learning_job, pieces_job):
         return float(np.mean([success for _, success, _ in curve]))
 
     # Two seeds each, on 2 cores of a 16-core host (docs/benchmarks.md, "Learning test"): the
-    # pieces ended at 96.9% and 99.2% (mean over evaluations 64.1% and 81.0%), the plain learner
+    # pieces ended at 93.8% and 89.1% (mean over evaluations 64.1% and 79.2%), the plain learner
     # at 98.4% and 62.5% (80.5% and 80.2%): the pieces learn a little later on this task, whose
     # angle does not matter, and do not fall back at the end.
     print(

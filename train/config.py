@@ -231,7 +231,9 @@ PRESETS: dict[str, TrainConfig] = {
     # instrument, a network whose convolutions run as matrix products ("im2col") with a dueling
     # head, 3-step returns, the auxiliary loss, DrQ's shift of 4 pixels and a success bonus of 100;
     # 96 envs feed 64 gradient steps an epoch (the 2-core CPU's cost is the gradient steps; env
-    # steps are cheap), with Adam's step size falling from 1e-3 to 0 over the run.
+    # steps are cheap), with Adam's step size falling from 1e-3 to 0 over the run and a
+    # Polyak-averaged target network (tau 0.005), which keeps the greedy policy steadier once it
+    # is good than a hard copy every 250 gradient steps (docs/benchmarks.md, "Stability").
     "cpu": TrainConfig(
         env=EnvConfig(render=RenderConfig(image_size=64, supersample=2), instrument="kinematic"),
         network=NetworkConfig(
@@ -251,7 +253,8 @@ PRESETS: dict[str, TrainConfig] = {
         batch_size=64,
         learning_rate=1e-3,
         learning_rate_end=0.0,
-        target_period=250,
+        target_update="polyak",
+        polyak_tau=0.005,
         n_step=3,
         aux_weight=1.0,
         augment_pad=4,
@@ -262,9 +265,9 @@ PRESETS: dict[str, TrainConfig] = {
         checkpoint_every=50,
     ),
     # One GPU at scale: the cpu preset's learner (dueling head, 3-step returns, the auxiliary
-    # loss, DrQ's shift of 4, a success bonus of 100, Adam at 1e-3) on 4096 envs x 4 steps of
-    # the kinematic instrument, 512 gradient steps of 1024 per epoch, with mixed precision and
-    # space-to-depth convolutions.
+    # loss, DrQ's shift of 4, a success bonus of 100, Adam at 1e-3) with a hard target copy every
+    # 250 gradient steps, on 4096 envs x 4 steps of the kinematic instrument, 512 gradient steps
+    # of 1024 per epoch, with mixed precision and space-to-depth convolutions.
     "gpu": TrainConfig(
         env=EnvConfig(instrument="kinematic"),
         network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth", dueling=True),

@@ -1,7 +1,7 @@
 """The CI learning test (tests/test_train.py, LEARNING_CONFIG) with the presets' pieces, several
 seeds at once, each run pinned to two cores of one host (docs/benchmarks.md, "Learning test").
 
-    python3 docs/runs/2026-12-22-learning-test-pieces.py write DIR   # configs and the job, from the tests
+    python3 docs/runs/2026-12-22-learning-test-pieces.py write DIR [VARIANT ...]  # configs and the job (all variants)
     python3 docs/runs/2026-12-22-learning-test-pieces.py run DIR     # every run, 2 cores each; DIR/results.json
 """
 
@@ -15,7 +15,7 @@ import sys
 SEEDS = (0, 1)
 
 
-def write(folder: pathlib.Path) -> None:
+def write(folder: pathlib.Path, names: list[str]) -> None:
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))
     from tests.test_train import LEARNING_CONFIG, LEARNING_JOB
     from train.checkpoint import config_to_dict
@@ -33,7 +33,9 @@ def write(folder: pathlib.Path) -> None:
         "pieces": pieces,
         "pieces-no-aux": dataclasses.replace(pieces, aux_weight=0.0),
         "pieces-lr1e-3": dataclasses.replace(pieces, learning_rate=1e-3),
+        "pieces-polyak": dataclasses.replace(pieces, target_update="polyak", polyak_tau=0.005),
     }
+    variants = {name: variants[name] for name in names or variants}
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "job.py").write_text(LEARNING_JOB)
     for name, config in variants.items():
@@ -64,4 +66,7 @@ def run(folder: pathlib.Path) -> None:
 
 
 if __name__ == "__main__":
-    {"write": write, "run": run}[sys.argv[1]](pathlib.Path(sys.argv[2]))
+    if sys.argv[1] == "write":
+        write(pathlib.Path(sys.argv[2]), sys.argv[3:])
+    else:
+        run(pathlib.Path(sys.argv[2]))
