@@ -130,14 +130,18 @@ def test_benchmark_maps_our_settings_onto_sb3(one_torch_thread):
     assert model.learning_starts == config.learning_starts and model.buffer_size == config.buffer_size
     assert model.train_freq.frequency == config.rollout_steps
     assert model.gradient_steps == round(config.replay_ratio * 2 * config.rollout_steps)
-    assert model.target_update_interval == round(config.target_period / config.replay_ratio)
-    assert model.tau == 1.0 and model.max_grad_norm == config.max_grad_norm
-    # A Polyak target: per vec-env step, as many of our steps as gradient steps it holds.
-    polyak = dataclasses.replace(config, target_update="polyak", polyak_tau=0.005)
-    tau, interval = gym_peer.sb3_target_update(polyak)
-    assert interval == polyak.num_envs  # SB3 steps its target after every vec-env step
-    per_epoch = polyak.updates_per_epoch  # gradient steps over rollout_steps vec-env steps
-    assert (1 - tau) ** polyak.rollout_steps == pytest.approx((1 - 0.005) ** per_epoch, rel=1e-9)
+    assert model.max_grad_norm == config.max_grad_norm
+    # The preset's Polyak target: SB3 steps its target after every vec-env step, by as many of
+    # our steps as the gradient steps that vec-env step holds.
+    assert config.target_update == "polyak"
+    assert (model.tau, model.target_update_interval) == gym_peer.sb3_target_update(small)
+    tau, interval = gym_peer.sb3_target_update(config)
+    assert interval == config.num_envs
+    per_epoch = config.updates_per_epoch  # gradient steps over rollout_steps vec-env steps
+    assert (1 - tau) ** config.rollout_steps == pytest.approx((1 - config.polyak_tau) ** per_epoch, rel=1e-9)
+    # A hard copy every target_period gradient steps: one every target_period / replay_ratio env steps.
+    hard = dataclasses.replace(config, target_update="hard", target_period=250)
+    assert gym_peer.sb3_target_update(hard) == (1.0, round(250 / config.replay_ratio))
     assert model.exploration_schedule(1.0) == 1.0
     remaining = 1.0 - config.epsilon_decay_steps / config.total_env_steps
     assert model.exploration_schedule(remaining) == pytest.approx(config.epsilon_end)
