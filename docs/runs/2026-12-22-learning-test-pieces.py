@@ -17,23 +17,16 @@ SEEDS = (0, 1)
 
 def write(folder: pathlib.Path, names: list[str]) -> None:
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))
-    from tests.test_train import LEARNING_CONFIG, LEARNING_JOB
+    from tests.test_train import LEARNING_CONFIG, LEARNING_JOB, PIECES_CONFIG
     from train.checkpoint import config_to_dict
 
-    pieces = dataclasses.replace(
-        LEARNING_CONFIG,
-        n_step=3,
-        aux_weight=1.0,
-        augment_pad=2,  # the presets' 4 pixels of 64, at 32x32
-        success_bonus=100.0,
-        network=dataclasses.replace(LEARNING_CONFIG.network, dueling=True),
-    )
+    pieces = dataclasses.replace(PIECES_CONFIG, target_update="hard")  # the pieces of both presets
     variants = {
         "plain": LEARNING_CONFIG,
         "pieces": pieces,
         "pieces-no-aux": dataclasses.replace(pieces, aux_weight=0.0),
         "pieces-lr1e-3": dataclasses.replace(pieces, learning_rate=1e-3),
-        "pieces-polyak": dataclasses.replace(pieces, target_update="polyak", polyak_tau=0.005),
+        "pieces-polyak": PIECES_CONFIG,  # and the cpu preset's Polyak target: the CI test's
     }
     variants = {name: variants[name] for name in names or variants}
     folder.mkdir(parents=True, exist_ok=True)
