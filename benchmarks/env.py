@@ -2,16 +2,18 @@
 
     mjx-peg bench env [--num-envs N [N ...]] [--steps K] [--repeats R] [--json PATH]
 
-`bench env` times the batched env step (physics substeps + render + frame-stack push), jitted
-and vmapped, at several batch sizes, and in the same run the same step with our pure-JAX
-renderer replaced by `jax.vmap(mjx.ray)` over the same observation rays: MJX's own ray
-caster, the baseline. At each batch size both steps are compiled (compile time reported on
+`bench env` times the batched env step (physics substeps or kinematics + render + frame-stack
+push), jitted and vmapped, at several batch sizes, and in the same run the same step with our
+renderer drawn another way: in per-geom windows (`windowed`, the renderer before patches),
+casting every ray (`full-cast`), or by `jax.vmap(mjx.ray)` over the same observation rays
+(MJX's own ray caster, the baseline). At each batch size both steps are compiled (compile time reported on
 its own) and called once, then timed in R rounds of K calls, the rounds alternating between
 the two, with `jax.block_until_ready` after each call. env-steps/s = N * K / seconds of the
 best round (the median round is reported too): on a shared machine the best round is the
-one least disturbed by other work. Then the two renderers alone (`jax.vmap(env.render)` on
-one batch of physics states) are timed the same way, to separate the cost of ray casting
-from the physics.
+one least disturbed by other work. Then the renderers alone (`jax.vmap(env.render)` on one
+batch of physics states) are timed the same way, to separate the cost of ray casting from the
+physics, and XLA's cost analysis of each compiled render (bytes and FLOP per frame) is set
+against the device's measured ceilings (`benchmarks.roofline`): the roofline.
 """
 
 from __future__ import annotations
@@ -32,15 +34,17 @@ import numpy as np
 from mujoco import mjx
 
 from benchmarks.host import cpu_model, package_version
+from benchmarks.roofline import cost_per_call, measure_ceilings, roofline
 from mjx_peg.config import INSTRUMENTS, EnvConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
 from mjx_peg.renderer import geom_poses
 from mjx_peg.usage import ArgumentParser, UsageError
 
 OURS = "pure-jax"
+WINDOWED = "windowed"
 FULL_CAST = "full-cast"
 BASELINE = "mjx.ray"
-RENDERERS = (OURS, FULL_CAST, BASELINE)
+RENDERERS = (OURS, WINDOWED, FULL_CAST, BASELINE)
 _VISIBLE_GROUPS = (1, 1, 1, 0, 0, 0)  # geom groups 0, 1, 2: what our renderer draws
 
 # Defaults per backend: the CPU run stays within about two minutes on two cores (a compile
@@ -64,7 +68,8 @@ class EnvBenchArgs:
     json_path: str | None = None
     """Also write the results to this JSON file."""
     renderers: tuple[str, ...] = RENDERERS
-    """Which steps to time: ours (windowed casts), ours casting every ray at every geom, mjx.ray."""
+    """Which steps to time: ours (patches), ours in per-geom windows, ours casting every ray at
+    every geom, mjx.ray."""
     instrument: str = EnvConfig.instrument
     """How the env moves the instrument (`EnvConfig.instrument`): "servo" or "kinematic"."""
 
@@ -150,6 +155,13 @@ def mjx_ray_env(env: PegTransferEnv) -> PegTransferEnv:
     return env.with_observation_renderer(MjxRayRenderer(env))
 
 
+def windowed_env(env: PegTransferEnv) -> PegTransferEnv:
+    """`env` whose frames cast each moving geom in its own window of samples (the renderer before
+    patches), the windows fitted over the env's reachable poses."""
+    renderer = env.renderer
+    return env.with_observation_renderer(renderer.with_windows(renderer.fit_windows(*env.reachable_geom_poses())))
+
+
 def full_cast_env(env: PegTransferEnv) -> PegTransferEnv:
     """`env` whose frames cast every observation ray at every moving geom (no windows)."""
     return env.with_observation_renderer(env.renderer)
@@ -188,9 +200,15 @@ def initial_states(env: PegTransferEnv, rng: jax.Array, num_envs: int, shapes: S
             return None
         return jnp.zeros((num_envs, *leaf.shape), leaf.dtype)
 
-    data = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)), env.base_data)
+    def batch(tree):
+        return jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)), tree)
+
+    data = None if shapes.data is None else batch(env.base_data)
     return jax.tree.map(zeros, shapes).replace(
-        data=data, truncated=jnp.ones(num_envs, bool), rng=jax.random.split(rng, num_envs)
+        qpos=batch(env.base_data.qpos),
+        data=data,
+        truncated=jnp.ones(num_envs, bool),
+        rng=jax.random.split(rng, num_envs),
     )
 
 
@@ -242,6 +260,7 @@ class _RenderRun:
     render: Callable[[mjx.Data], jax.Array]
     data: mjx.Data
     compile_s: float
+    cost: dict
     round_s: list[float] = dataclasses.field(default_factory=list)
     call_s: list[float] = dataclasses.field(default_factory=list)
 
@@ -252,7 +271,7 @@ def compile_render(env: PegTransferEnv, data: mjx.Data) -> _RenderRun:
     render = jax.jit(jax.vmap(env.render)).lower(data).compile()
     compile_s = time.perf_counter() - start
     jax.block_until_ready(render(data))
-    return _RenderRun(render, data, compile_s)
+    return _RenderRun(render, data, compile_s, cost_per_call(render))
 
 
 def time_render_round(run: _RenderRun, calls: int) -> None:
@@ -275,6 +294,8 @@ def _render_figures(run: _RenderRun, num_envs: int, calls: int) -> dict:
         "frames_per_s": num_envs * calls / best,
         "median_ms_per_call": 1e3 * statistics.median(run.call_s),
         "round_seconds": run.round_s,
+        "bytes_per_frame": run.cost["bytes"] / num_envs,
+        "flop_per_frame": run.cost["flop"] / num_envs,
     }
 
 
@@ -300,8 +321,8 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
     num_envs = args.num_envs or _DEFAULT_NUM_ENVS.get(backend, _DEFAULT_NUM_ENVS_ACCELERATOR)
     steps = args.steps or _DEFAULT_STEPS.get(backend, _DEFAULT_STEPS_ACCELERATOR)
     env = make_env(config)
-    variants = {OURS: env, FULL_CAST: full_cast_env(env), BASELINE: mjx_ray_env(env)}
-    variants = {name: variant for name, variant in variants.items() if name in args.renderers}
+    builders = {OURS: lambda e: e, WINDOWED: windowed_env, FULL_CAST: full_cast_env, BASELINE: mjx_ray_env}
+    variants = {name: builders[name](env) for name in RENDERERS if name in args.renderers}
     shapes = jax.eval_shape(env.reset, jax.random.key(0))  # one State, traced once
     rc = config.render
     report = {
@@ -321,16 +342,24 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             "image_size": rc.image_size,
             "supersample": rc.supersample,
             "rays_per_env": int(env.renderer.directions.shape[0]),
-            "windowed_ray_tests_per_env": sum(w.rows * w.cols for w in env.observation_renderer.windows or ()),
+            "patch_ray_tests_per_env": patch_ray_tests(env),
             "frame_stack": rc.frame_stack,
         },
         "steps": steps,
         "results": [],
         "agreement": None,
+        "frames_equal_full_cast": None,
+        "ceilings": None,
     }
     log(
         f"bench env: backend {backend}, device {report['device_kind']} ({report['host_cpu']}), steps {steps}, "
         f"instrument {config.instrument}"
+    )
+    report["ceilings"] = measure_ceilings()
+    ceilings = report["ceilings"]
+    log(
+        f"  device ceilings: {ceilings['bytes_per_s'] / 1e9:,.0f} GB/s (copy), "
+        f"{ceilings['flop_per_s'] / 1e9:,.0f} GFLOP/s (float32 multiply-adds)"
     )
     for n in num_envs:
         runs: dict[str, _Run] = {}
@@ -351,7 +380,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         # The renderers alone, on the same batch of data.
         renders: dict[str, _RenderRun] = {}
         if runs:
-            reached = next(iter(runs.values())).states.data  # the physics state the first step reached
+            reached = env.physics(next(iter(runs.values())).states)  # the poses the first step reached
             try:
                 for name in runs:
                     renders[name] = compile_render(variants[name], reached)
@@ -365,6 +394,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             figures = _figures(run, n)
             if name in renders:
                 figures["render_only"] = _render_figures(renders[name], n, steps)
+                figures["render_only"]["roofline"] = roofline(figures["render_only"], ceilings)
             report["results"].append({"renderer": name, **figures})
             render_ms = figures.get("render_only", {}).get("median_ms_per_call", float("nan"))
             log(
@@ -373,17 +403,49 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             )
         if report["agreement"] is None and runs:
             report["agreement"] = ray_agreement(env, jax.tree.map(lambda x: x[0], reached))
+            report["frames_equal_full_cast"] = frames_equal_full_cast(env, reached)
         del runs, renders
     return report
 
 
+def patch_ray_tests(env: PegTransferEnv) -> int | None:
+    """Ray-geom tests per frame of the env's observation renderer in patches (every moving geom
+    in each patch's samples); None if it draws no patches."""
+    renderer = env.observation_renderer
+    patches = getattr(renderer, "patches", None)
+    if not patches:
+        return None
+    samples = sum(p.rows * p.cols for p in patches) * renderer.config.supersample**2
+    return samples * sum(len(g.ids) for g in renderer._moving_groups)
+
+
+def frames_equal_full_cast(env: PegTransferEnv, data: mjx.Data) -> float:
+    """The fraction of a batch of states whose observation frame (the env's renderer) equals
+    the full cast's, pixel for pixel, on this device."""
+    ours = jax.jit(jax.vmap(env.render))(data)
+    full = jax.jit(jax.vmap(lambda d: env.renderer.frame(*geom_poses(d))))(data)
+    return float(np.mean(np.all(np.asarray(ours) == np.asarray(full), axis=(1, 2))))
+
+
 def format_table(report: dict) -> str:
     """The report's results as a plain-text table."""
-    rows = [("renderer", "N", "compile s", "ms/step", "env-steps/s", "median round", f"vs {BASELINE}", "render ms")]
+    rows = [
+        (
+            "renderer",
+            "N",
+            "compile s",
+            "ms/step",
+            "env-steps/s",
+            "median round",
+            f"vs {BASELINE}",
+            "render ms",
+            "of roof",
+        )
+    ]
     by_key = {(r["renderer"], r["num_envs"]): r for r in report["results"]}
     for r in report["results"]:
         if "error" in r:
-            rows.append((r["renderer"], str(r["num_envs"]), "-", "-", "failed", "-", "", "-"))
+            rows.append((r["renderer"], str(r["num_envs"]), "-", "-", "failed", "-", "", "-", "-"))
             continue
         base = by_key.get((BASELINE, r["num_envs"]), {})
         ratio = f"{r['steps_per_s'] / base['steps_per_s']:.2f}x" if "steps_per_s" in base else ""
@@ -397,6 +459,7 @@ def format_table(report: dict) -> str:
                 f"{r['steps_per_s_median']:,.0f}",
                 ratio if r["renderer"] != BASELINE else "",
                 f"{r['render_only']['median_ms_per_call']:.2f}" if "render_only" in r else "-",
+                f"{100 * r['render_only']['roofline']['fraction']:.0f}%" if "render_only" in r else "-",
             )
         )
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
@@ -406,6 +469,17 @@ def format_table(report: dict) -> str:
     ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     lines.append("ms/step, render ms: median wall time of one batched call (the step; the renderer alone)")
+    lines.append("of roof: the renderer's frames/s against its roofline bound (XLA's bytes and FLOP per frame)")
+    for r in report["results"]:
+        roof = r.get("render_only", {}).get("roofline")
+        if roof and r["num_envs"] == max(x["num_envs"] for x in report["results"]):
+            lines.append(
+                f"  {r['renderer']}: {r['render_only']['bytes_per_frame'] / 1e3:,.1f} kB and "
+                f"{r['render_only']['flop_per_frame'] / 1e3:,.0f} kFLOP per frame; bound by {roof['bound']} "
+                f"at {roof['bound_frames_per_s']:,.0f} frames/s"
+            )
+    if report.get("frames_equal_full_cast") is not None:
+        lines.append(f"frames equal to the full cast's, pixel for pixel: {100 * report['frames_equal_full_cast']:.1f}%")
     agreement = report.get("agreement")
     if agreement:
         missed = ", ".join(agreement["geoms_only_ours_hit"]) or "none"

@@ -6,6 +6,12 @@ to `step` ("next-step" auto-reset): the call that ends an episode returns its tr
 observation, so a learner can bootstrap through a truncation, and the following call starts a
 fresh random episode (its own start state, its own frame stack) and ignores the action. The
 reset's draw comes from the state's own key, never from a cached first state.
+
+Two instruments (`EnvConfig.instrument`). "servo" steps the scene's position servos through
+`mjx.step`, and its `State` carries a whole `mjx.Data`. "kinematic" (the training presets')
+writes the setpoint to the tool's joints: its `State` carries `qpos` alone, and each step
+computes the poses once (`mjx.kinematics`), from the new setpoint or, where the episode is
+done, from the fresh start's qpos.
 """
 
 from __future__ import annotations
@@ -28,8 +34,11 @@ from mjx_peg.task import NUM_ACTIONS, PegTask, grasp_offset
 class State:
     """One environment's state. Batched states carry a leading env axis on every field."""
 
-    data: mjx.Data
-    """Physics state."""
+    qpos: jax.Array
+    """(nq,) joint positions: the tool's joints, the jaws and the ring's free joint."""
+    data: mjx.Data | None
+    """The servo instrument's whole physics state (velocities, actuators, poses); None on the
+    kinematic instrument, whose state is `qpos` alone (`PegTransferEnv.physics` gives its poses)."""
     obs: jax.Array
     """(image_size, image_size, frame_stack) uint8, the newest frame last."""
     setpoint: jax.Array
@@ -111,10 +120,10 @@ class PegTransferEnv:
         self._base_data = mjx.make_data(self.mjx_model, impl="jax", device=device)
         self.observation_renderer = self.renderer
         if not config.contacts:
-            # Nothing moves but the tool at its fixed height: each moving geom's silhouette
-            # fits a window fitted over the workspace, and only those rays are cast.
-            windows = self.renderer.fit_windows(*self._reachable_geom_poses())
-            self.observation_renderer = self.renderer.with_windows(windows)
+            # Nothing moves but the tool at its fixed height: the tool's and the ring's
+            # silhouettes each fit a patch fitted over the workspace, and only those are drawn.
+            patches = self.renderer.fit_patches(*self.reachable_geom_poses())
+            self.observation_renderer = self.renderer.with_patches(patches)
         self._bind_jitted()
 
     def _bind_jitted(self) -> None:
@@ -142,7 +151,21 @@ class PegTransferEnv:
         env's device: what each episode's start state is written into. Unbatched."""
         return self._base_data
 
-    def _reachable_geom_poses(self) -> tuple[np.ndarray, np.ndarray]:
+    def physics(self, state: State) -> mjx.Data:
+        """The `mjx.Data` of a state (batched or not), its poses computed: the servo
+        instrument's own data, or the kinematic instrument's `qpos` through `mjx.kinematics`."""
+        if state.data is not None:
+            return state.data
+        poses = self._poses
+        for _ in range(jnp.ndim(state.qpos) - 1):
+            poses = jax.vmap(poses)
+        return poses(state.qpos)
+
+    def _poses(self, qpos) -> mjx.Data:
+        """`mjx.kinematics` of one qpos at rest (the base data's other fields)."""
+        return mjx.kinematics(self.mjx_model, self._base_data.replace(qpos=qpos))
+
+    def reachable_geom_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Geom poses over the coarse task's reachable set: tip on a grid over the workspace
         (1 mm beyond it) and across the roll range, the ring on each position at many yaws."""
         m, task, g = self.mj_model, self.task, self.task.geometry
@@ -236,6 +259,10 @@ class PegTransferEnv:
         data = mjx.kinematics(self.mjx_model, data)
         return data, setpoint, position
 
+    @property
+    def _kinematic(self) -> bool:
+        return self.config.instrument == "kinematic"
+
     def reset(self, rng: jax.Array) -> State:
         """Starts an episode: random target position and yaw, random tip in region A (pure)."""
         return self._jitted_reset(rng)
@@ -247,7 +274,8 @@ class PegTransferEnv:
         frame = self.render(data)
         false = jnp.zeros((), bool)
         return State(
-            data=data,
+            qpos=data.qpos,
+            data=None if self._kinematic else data,
             obs=self.task.first_stack(frame),
             setpoint=setpoint,
             distance_mm=d,
@@ -265,20 +293,28 @@ class PegTransferEnv:
         """The setpoint (x, y, roll) after one action index, clamped to the workspace and roll range."""
         return self.task.next_setpoint(setpoint, action)
 
-    def _advance(self, state: State, action):
-        """Applies one action: new setpoint, then physics substeps (servo) or poses (kinematic)."""
+    def _servo_advance(self, state: State, action, reset, start):
+        """The servo instrument's step: `substeps` physics steps towards the new setpoint, or
+        the fresh start where the episode is done (both computed: vmap cannot branch)."""
         setpoint = self.task.next_setpoint(state.setpoint, action)
         data = state.data.replace(ctrl=self.task.ctrl_for(setpoint))
-        if self.config.instrument == "kinematic":
-            tool = self.task.tool_qpos(setpoint)
-            data = data.replace(qpos=data.qpos.at[self.task.geometry.tool_qpos].set(tool))
-            return mjx.kinematics(self.mjx_model, data), setpoint
 
         def substep(data, _):
             return mjx.step(self.mjx_model, data), None
 
         data, _ = jax.lax.scan(substep, data, None, length=self.config.substeps)
-        return data, setpoint
+        fresh_data, fresh_setpoint, fresh_position = self._fresh(start)
+        data = jax.tree.map(lambda fresh, stepped: jnp.where(reset, fresh, stepped), fresh_data, data)
+        return data, jnp.where(reset, fresh_setpoint, setpoint), fresh_position
+
+    def _kinematic_advance(self, state: State, action, reset, start):
+        """The kinematic instrument's step: the new setpoint written to the tool's joints, or
+        the fresh start's qpos where the episode is done, then the poses of the chosen qpos."""
+        stepped_setpoint = self.task.next_setpoint(state.setpoint, action)
+        stepped_qpos = state.qpos.at[self.task.geometry.tool_qpos].set(self.task.tool_qpos(stepped_setpoint))
+        fresh_qpos, fresh_setpoint, fresh_position = self.sample_start(start)
+        qpos = jnp.where(reset, fresh_qpos, stepped_qpos)
+        return self._poses(qpos), jnp.where(reset, fresh_setpoint, stepped_setpoint), fresh_position
 
     def step(self, state: State, action) -> State:
         """One action (an index into the action table); resets a finished episode instead (pure)."""
@@ -286,16 +322,10 @@ class PegTransferEnv:
 
     def _unbatched_step(self, state: State, action) -> State:
         cfg = self.config
-        stepped_data, stepped_setpoint = self._advance(state, action)
         rng, start = jax.random.split(state.rng)
-        fresh_data, fresh_setpoint, fresh_position = self._fresh(start)
         reset = state.done
-
-        def pick(fresh, stepped):
-            return jnp.where(reset, fresh, stepped)
-
-        data = jax.tree.map(pick, fresh_data, stepped_data)
-        setpoint = pick(fresh_setpoint, stepped_setpoint)
+        advance = self._kinematic_advance if self._kinematic else self._servo_advance
+        data, setpoint, fresh_position = advance(state, action, reset, start)
         d, angle, side = self.measure_grasp(data)
         reward = self.task.reward(state.distance_mm, d, state.angle_error_deg, angle)
         step_count = jnp.where(reset, 0, state.step_count + 1)
@@ -304,7 +334,8 @@ class PegTransferEnv:
         truncated = ~reset & ~success & (step_count >= cfg.max_steps)
         frame = self.render(data)
         return State(
-            data=data,
+            qpos=data.qpos,
+            data=None if self._kinematic else data,
             obs=self.task.push_frame(state.obs, frame, reset),
             setpoint=setpoint,
             distance_mm=d,

@@ -278,8 +278,12 @@ class MujocoPegTransferEnv:
         if np.ndim(state.step_count) != 0:
             raise ValueError("state: expected one environment's State, got a batch")
         mujoco.mj_resetData(self.model, self.data)
-        for name in ("qpos", "qvel", "act", "ctrl", "qacc_warmstart"):
-            getattr(self.data, name)[:] = np.asarray(getattr(state.data, name))
+        if state.data is None:  # the kinematic instrument: at rest at its setpoint
+            self.data.qpos[:] = np.asarray(state.qpos)
+            self.data.ctrl[:] = np.asarray(self._task.ctrl(jnp.asarray(state.setpoint, jnp.float32)))
+        else:
+            for name in ("qpos", "qvel", "act", "ctrl", "qacc_warmstart"):
+                getattr(self.data, name)[:] = np.asarray(getattr(state.data, name))
         mujoco.mj_forward(self.model, self.data)
         self._setpoint = np.asarray(state.setpoint, np.float32).copy()
         self._obs = np.asarray(state.obs).copy()

@@ -15,6 +15,13 @@ Moving geoms can be cast in windows: when each one's silhouette is known to fit 
 number of ROI samples (`fit_windows`, over the poses the caller can reach), its rays are cast
 only inside a window placed at its projected bounding box, instead of all ROI samples. The
 pixels are the same as the full cast's; the work per frame scales with the geoms' screen area.
+
+Moving geoms can also be drawn in patches (`fit_patches`, the training env's default): one
+window of whole output pixels per moving body tree (the tool, the ring), in which every moving
+geom is cast and composited with the static layer, shaded and averaged; the frame is the static
+geoms' frame, computed once, with each patch written into it. Overlapping patches hold the same
+pixels where they overlap, so the order of the writes does not matter, and nothing but the
+patches' samples and the uint8 frame is read or written per frame.
 """
 
 from __future__ import annotations
@@ -196,6 +203,17 @@ class _Window:
     cols: int
 
 
+@dataclasses.dataclass(frozen=True)
+class _Patch:
+    """The moving geoms of one body tree, drawn inside a (rows, cols) window of output pixels."""
+
+    root: int  # the body tree's root body
+    corners: np.ndarray  # (geoms, 8, 3) bounding-box corners, each geom's frame
+    geoms: np.ndarray  # (geoms,) ids, the corners' order
+    rows: int
+    cols: int
+
+
 def _box_corners(kind: str, size: np.ndarray) -> np.ndarray:
     """(8, 3) corners of a geom's bounding box in its own frame."""
     half = {"box": size, "cylinder": size[[0, 0, 1]], "sphere": size[[0, 0, 0]]}[kind]
@@ -254,6 +272,7 @@ class Renderer:
         model: mujoco.MjModel,
         config: RenderConfig = RenderConfig(),
         windows: dict[int, tuple[int, int]] | None = None,
+        patches: dict[int, tuple[int, int]] | None = None,
     ):
         """Args:
         model: the scene.
@@ -261,6 +280,10 @@ class Renderer:
         windows: optional `{geom_id: (rows, cols)}` for every moving visible geom, the size of
             the window of ROI samples its silhouette always fits (see `fit_windows`); `frame`
             then casts each of them only inside its window.
+        patches: optional `{root_body_id: (rows, cols)}` for every body tree with moving
+            visible geoms, the size in output pixels of the patch that always holds its geoms'
+            silhouettes (see `fit_patches`); `frame` then draws only inside the patches.
+            Exclusive with `windows`.
         """
         self.config = config
         self._model = model
@@ -289,7 +312,13 @@ class Renderer:
             static_hits = cast_static(static_xpos, static_xmat, self._origin, self._directions)
         self._static_layer = tuple(np.asarray(x) for x in static_hits)
         self._camera = _CameraProjection.of(model, config)
+        if windows is not None and patches is not None:
+            raise ValueError("renderer: windows and patches are two ways to draw the moving geoms; give one")
         self.windows = None if windows is None else self._checked_windows(windows)
+        static_frame = jax.jit(lambda geom_id, cos: self._to_frame(self.shade(geom_id, cos)))
+        with jax.default_device(_host_device()):
+            self._static_frame = np.asarray(static_frame(self._static_layer[0], self._static_layer[2]))
+        self.patches = None if patches is None else self._checked_patches(patches)
 
     @property
     def origin(self) -> np.ndarray:
@@ -318,8 +347,122 @@ class Renderer:
     def with_windows(self, windows: dict[int, tuple[int, int]]) -> Renderer:
         """This renderer, casting each moving geom inside a window of the given size."""
         windowed = copy.copy(self)
+        windowed.patches = None
         windowed.windows = self._checked_windows(windows)
         return windowed
+
+    def _moving_trees(self) -> dict[int, list[tuple[int, str, np.ndarray]]]:
+        """The moving visible geoms `(id, kind, size)` of each body tree, by its root body."""
+        trees: dict[int, list] = {}
+        for group in self._moving_groups:
+            for geom, size in zip(group.ids, group.sizes, strict=True):
+                root = int(self._model.body_rootid[self._model.geom_bodyid[geom]])
+                trees.setdefault(root, []).append((int(geom), group.kind, size))
+        return {root: sorted(geoms, key=lambda g: g[0]) for root, geoms in sorted(trees.items())}
+
+    def _checked_patches(self, patches: dict[int, tuple[int, int]]) -> tuple[_Patch, ...]:
+        n = self.config.image_size
+        trees = self._moving_trees()
+        if set(patches) != set(trees):
+            raise ValueError(
+                f"patches: expected one per moving body tree (root bodies {sorted(trees)}), got {sorted(patches)}"
+            )
+        checked = []
+        for root, (rows, cols) in sorted(patches.items()):
+            if not (1 <= rows <= n and 1 <= cols <= n):
+                raise ValueError(f"patches: body {root}: ({rows}, {cols}) is not within 1..{n} pixels per side")
+            corners = np.stack([_box_corners(kind, size) for _, kind, size in trees[root]])
+            geoms = np.array([geom for geom, _, _ in trees[root]])
+            checked.append(_Patch(root, corners, geoms, int(rows), int(cols)))
+        return tuple(checked)
+
+    def with_patches(self, patches: dict[int, tuple[int, int]]) -> Renderer:
+        """This renderer, drawing the moving geoms inside patches of the given sizes (pixels)."""
+        patched = copy.copy(self)
+        patched.windows = None
+        patched.patches = self._checked_patches(patches)
+        return patched
+
+    def _pixel_bounds(self, corners, geoms, xpos, xmat, xp):
+        """First and last output pixel (row, col) covered by a body tree's projected bounding
+        boxes, clipped to the frame; xpos (..., ngeom, 3)."""
+        n, s = self.config.image_size, self.config.supersample
+        lo, hi = [], []
+        for k, geom in enumerate(geoms):
+            geom_lo, geom_hi = self._camera.bounds(corners[k], xpos[..., geom, :], xmat[..., geom, :, :], xp)
+            lo.append(geom_lo)
+            hi.append(geom_hi)
+        lo, hi = xp.min(xp.stack(lo), axis=0), xp.max(xp.stack(hi), axis=0)
+        first = xp.clip(xp.floor(xp.clip(xp.floor(lo), 0, n * s - 1) / s), 0, n - 1)
+        last = xp.clip(xp.floor(xp.clip(xp.floor(hi), 0, n * s - 1) / s), 0, n - 1)
+        return first, last
+
+    def fit_patches(self, geom_xpos, geom_xmat, margin: int = 1) -> dict[int, tuple[int, int]]:
+        """Patch sizes (output pixels) that hold every moving body tree's geoms over a set of poses.
+
+        Args:
+            geom_xpos: (M, ngeom, 3) geom positions of M sample states covering the poses the
+                caller will render.
+            geom_xmat: (M, ngeom, 3, 3) the matching rotations.
+            margin: extra pixels on each side, for poses between the samples.
+
+        Returns:
+            `{root_body_id: (rows, cols)}`, capped at the frame's size.
+        """
+        n = self.config.image_size
+        xpos, xmat = np.asarray(geom_xpos, np.float64), np.asarray(geom_xmat, np.float64)
+        patches = {}
+        for root, geoms in self._moving_trees().items():
+            corners = np.stack([_box_corners(kind, size) for _, kind, size in geoms])
+            first, last = self._pixel_bounds(corners, [g for g, _, _ in geoms], xpos, xmat, np)
+            extent = np.max(last - first, axis=0) + 1 + 2 * margin
+            patches[root] = (int(min(extent[0], n)), int(min(extent[1], n)))
+        return patches
+
+    def patch_starts(self, geom_xpos, geom_xmat) -> tuple[jax.Array, jax.Array]:
+        """Top-left output pixel (row, col) of each patch, and whether every body tree fits its patch.
+
+        Returns:
+            starts: (patches, 2) int32.
+            fits: () bool, False if some geom's projected bounding box leaves its patch.
+        """
+        n = self.config.image_size
+        starts, fits = [], jnp.ones((), bool)
+        for patch in self.patches:
+            first, last = self._pixel_bounds(patch.corners, patch.geoms, geom_xpos, geom_xmat, jnp)
+            first, last = first.astype(jnp.int32), last.astype(jnp.int32)
+            shape = jnp.array([patch.rows, patch.cols])
+            start = jnp.clip(first - (shape - (last - first + 1)) // 2, 0, n - shape)
+            fits &= jnp.all((first >= start) & (last < start + shape))
+            starts.append(start)
+        return jnp.stack(starts).astype(jnp.int32), fits
+
+    def _patched_frame(self, geom_xpos, geom_xmat):
+        """`frame`, drawn inside the patches only: the static frame with each patch written in."""
+        n, s = self.config.image_size, self.config.supersample
+        static = [jnp.asarray(x).reshape(n * s, n * s) for x in self._static_layer]
+        directions = jnp.asarray(self._directions).reshape(n * s, n * s, 3)
+        frame = jnp.asarray(self._static_frame)
+        starts, _ = self.patch_starts(geom_xpos, geom_xmat)
+        for patch, start in zip(self.patches, starts, strict=True):
+            corner, shape = (start[0] * s, start[1] * s), (patch.rows * s, patch.cols * s)
+            rays = jax.lax.dynamic_slice(directions, (*corner, 0), (*shape, 3)).reshape(-1, 3)
+            static_id, static_depth, static_cos = (jax.lax.dynamic_slice(x, corner, shape).ravel() for x in static)
+            # Every moving geom, not only this tree's: another tree may overlap the patch.
+            geom_id, depth, cos = _cast_groups(self._moving_groups, geom_xpos, geom_xmat, self._origin, rays)
+            in_front = depth < static_depth
+            shade = self.shade(jnp.where(in_front, geom_id, static_id), jnp.where(in_front, cos, static_cos))
+            pixels = self._to_frame(shade.reshape(shape), (patch.rows, patch.cols))
+            frame = jax.lax.dynamic_update_slice(frame, pixels, (start[0], start[1]))
+        return frame
+
+    def _to_frame(self, shade, shape: tuple[int, int] | None = None) -> jax.Array:
+        """Samples' gray levels, (rows * s, cols * s) or flat, averaged over each pixel's
+        supersample block and rounded to uint8, (rows, cols) (default: the whole frame)."""
+        s, n = self.config.supersample, self.config.image_size
+        rows, cols = shape or (n, n)
+        image = shade.reshape(rows, s, cols, s).mean(axis=(1, 3))
+        return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
 
     def fit_windows(self, geom_xpos, geom_xmat, margin: int = 2) -> dict[int, tuple[int, int]]:
         """Window sizes that hold every moving geom's silhouette over a set of poses.
@@ -430,12 +573,11 @@ class Renderer:
 
     def frame(self, geom_xpos, geom_xmat) -> jax.Array:
         """The observation frame: the ROI in grayscale, (image_size, image_size) uint8."""
-        cfg = self.config
+        if self.patches is not None:
+            return self._patched_frame(geom_xpos, geom_xmat)
         layer = self.observation_layer if self.windows is None else self._windowed_layer
         _, _, shade = layer(geom_xpos, geom_xmat)
-        s, n = cfg.supersample, cfg.image_size
-        image = shade.reshape(n, s, n, s).mean(axis=(1, 3))
-        return jnp.round(jnp.clip(image, 0.0, 1.0) * 255.0).astype(jnp.uint8)
+        return self._to_frame(shade)
 
     def _frame_rays(self, width: int | None, height: int | None):
         width = width or self.config.frame_width

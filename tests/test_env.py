@@ -30,7 +30,7 @@ def act(index: int) -> jax.Array:
 
 
 def tip_mm(env, state) -> np.ndarray:
-    return np.asarray(state.data.site_xpos[env.mj_model.site(scene.TIP_SITE).id]) / _MM
+    return np.asarray(env.physics(state).site_xpos[env.mj_model.site(scene.TIP_SITE).id]) / _MM
 
 
 def qpos_index(env, joint: str) -> int:
@@ -531,7 +531,7 @@ def test_kinematic_instrument_reaches_its_setpoint_exactly(kinematic_env):
         tip = tip_mm(kinematic_env, state)
         np.testing.assert_allclose(tip[:2], np.asarray(state.setpoint[:2]) / _MM, atol=1e-3)
         assert tip[2] == pytest.approx(LAYOUT.tip_height, abs=1e-3)
-        roll = float(state.data.qpos[qpos_index(kinematic_env, "roll")])
+        roll = float(state.qpos[qpos_index(kinematic_env, "roll")])
         assert roll == pytest.approx(float(state.setpoint[2]), abs=1e-6)
 
 
@@ -554,3 +554,64 @@ def test_kinematic_instrument_follows_the_servo_episodes(env, jit_reset, jit_ste
     assert 0.0 < distance_gap < SERVO_LAG_MM, distance_gap
     assert angle_gap < 0.5, angle_gap  # degrees
     assert np.mean(equal_pixels) > 0.97, np.mean(equal_pixels)
+
+
+def test_kinematic_state_is_qpos_and_the_episode_not_physics(env, kinematic_env):
+    """The kinematic model's State carries qpos and the episode's fields, no mjx.Data: what a
+    batch of envs keeps in memory, apart from the frames, is a few hundred bytes per env."""
+    servo_state = jax.eval_shape(env.reset, jax.random.key(0))
+    state = jax.eval_shape(kinematic_env.reset, jax.random.key(0))
+    assert state.data is None and state.qpos.shape == (env.mj_model.nq,)
+
+    def state_bytes(tree):
+        leaves = jax.tree.leaves(tree.replace(obs=None))
+        return sum(
+            x.size * (x.dtype.itemsize if not jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else 8)
+            for x in leaves
+        )
+
+    print(f"\nbytes per env besides the frames: kinematic {state_bytes(state)}, servo {state_bytes(servo_state)}")
+    assert state_bytes(state) < 200 < 10 * 200 < state_bytes(servo_state)
+
+
+def test_kinematic_poses_equal_mujocos_kinematics_of_its_qpos(kinematic_env):
+    """`env.physics` of a stepped kinematic state: MuJoCo (C)'s mj_kinematics of the same qpos,
+    and the frame the step pushed is the full renderer's frame of those poses."""
+    env = kinematic_env
+    state = jax.jit(env.reset)(jax.random.key(5))
+    step = jax.jit(env.step)
+    for action in (3, 17, 22):
+        state = step(state, act(action))
+    physics = env.physics(state)
+    data = mujoco.MjData(env.mj_model)
+    data.qpos[:] = np.asarray(state.qpos)
+    mujoco.mj_kinematics(env.mj_model, data)
+    np.testing.assert_allclose(np.asarray(physics.geom_xpos), data.geom_xpos, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(physics.geom_xmat).reshape(-1, 9), data.geom_xmat, atol=1e-6)
+    full = env.renderer.frame(
+        jnp.asarray(data.geom_xpos, jnp.float32), jnp.asarray(data.geom_xmat, jnp.float32).reshape(-1, 3, 3)
+    )
+    np.testing.assert_array_equal(np.asarray(state.obs[..., -1]), np.asarray(full))
+
+
+def test_kinematic_step_resets_only_the_done_envs(kinematic_env):
+    """In a batch where some episodes are done, those start again from their own key's draw
+    (`sample_start`) and the others move on from their qpos: the ring stays where it was."""
+    env = kinematic_env
+    states = jax.jit(env.batch_reset, static_argnums=1)(jax.random.key(8), 4)
+    done = np.array([True, False, True, False])
+    states = states.replace(truncated=jnp.asarray(done))
+    stepped = jax.jit(env.batch_step)(states, jnp.full(4, 13, jnp.int32))
+    ring = env.task.geometry.ring_qpos
+    for k in range(4):
+        if done[k]:
+            _, start = jax.random.split(states.rng[k])
+            qpos, setpoint, position = env.sample_start(start)
+            np.testing.assert_allclose(np.asarray(stepped.qpos[k]), np.asarray(qpos), atol=1e-6)  # compiled sin, cos
+            np.testing.assert_allclose(np.asarray(stepped.setpoint[k]), np.asarray(setpoint), atol=1e-6)
+            assert int(stepped.step_count[k]) == 0 and int(stepped.position[k]) == int(position)
+        else:
+            np.testing.assert_array_equal(
+                np.asarray(stepped.qpos[k, ring : ring + 7]), np.asarray(states.qpos[k, ring : ring + 7])
+            )
+            assert int(stepped.step_count[k]) == 1

@@ -26,13 +26,14 @@ def auxiliary_targets(env, state) -> jax.Array:
     do about them: the tip's offset from the grasp point (2) and the signed angle error (cos and
     sin of twice it: the sine's sign says which way to turn).
     """
-    ring_xy, yaw = env.ring_pose(state.data)
+    data = env.physics(state)
+    ring_xy, yaw = env.ring_pose(data)
     tip_xy, roll = state.setpoint[..., :2], state.setpoint[..., 2]
     offset = (tip_xy - ring_xy) / 0.03  # metres; about [-2, 2] over the workspace
     grasp_offset = env.grasp_offset
     for _ in range(state.distance_mm.ndim):  # one env's data at a time, whatever the batch axes
         grasp_offset = jax.vmap(grasp_offset)
-    to_grasp_mm, signed_deg = grasp_offset(state.data)
+    to_grasp_mm, signed_deg = grasp_offset(data)
     signed = jnp.radians(signed_deg)
     return jnp.concatenate(
         [

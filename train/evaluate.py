@@ -106,7 +106,7 @@ def final_frames(policy: Policy, seed: int = 0, positions: tuple[int, ...] | Non
                 steps=int(state.step_count),
                 distance_mm=float(state.distance_mm),
                 angle_error_deg=float(state.angle_error_deg),
-                camera_frame=np.asarray(env.renderer.full_frame(*geom_poses(state.data))),
+                camera_frame=np.asarray(env.renderer.full_frame(*geom_poses(env.physics(state)))),
                 observation=np.asarray(state.obs),
             )
         )
