@@ -409,14 +409,13 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
 
 
 def patch_ray_tests(env: PegTransferEnv) -> int | None:
-    """Ray-geom tests per frame of the env's observation renderer in patches (every moving geom
-    in each patch's samples); None if it draws no patches."""
+    """Ray-geom tests per frame of the env's observation renderer in patches (each body tree's
+    geoms in its patch's samples); None if it draws no patches."""
     renderer = env.observation_renderer
     patches = getattr(renderer, "patches", None)
     if not patches:
         return None
-    samples = sum(p.rows * p.cols for p in patches) * renderer.config.supersample**2
-    return samples * sum(len(g.ids) for g in renderer._moving_groups)
+    return sum(p.rows * p.cols * len(p.geoms) for p in patches) * renderer.config.supersample**2
 
 
 def frames_equal_full_cast(env: PegTransferEnv, data: mjx.Data) -> float:

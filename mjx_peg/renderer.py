@@ -17,11 +17,12 @@ only inside a window placed at its projected bounding box, instead of all ROI sa
 pixels are the same as the full cast's; the work per frame scales with the geoms' screen area.
 
 Moving geoms can also be drawn in patches (`fit_patches`, the training env's default): one
-window of whole output pixels per moving body tree (the tool, the ring), in which every moving
-geom is cast and composited with the static layer, shaded and averaged; the frame is the static
-geoms' frame, computed once, with each patch written into it. Overlapping patches hold the same
-pixels where they overlap, so the order of the writes does not matter, and nothing but the
-patches' samples and the uint8 frame is read or written per frame.
+window of whole output pixels per moving body tree (the tool, the ring). Each tree's geoms are
+cast in its own patch only; each patch is then composited by depth with the static layer and
+with the other trees' hits where their patches overlap, shaded and averaged, and written into
+the static geoms' frame (computed once). Overlapping patches hold the same pixels where they
+overlap, so the order of the writes does not matter, and nothing but the patches' samples and
+the uint8 frame is read or written per frame.
 """
 
 from __future__ import annotations
@@ -192,6 +193,16 @@ def _cast_groups(groups, geom_xpos, geom_xmat, origin, directions):
     return jnp.where(hit, ids[nearest], -1), best, jnp.where(hit, cos, 0.0)
 
 
+def _read_at(depth, shade, offset, shape):
+    """A patch's (depth, shade) samples read at another patch's samples: `offset` (2,) is where
+    that patch starts in this one's samples, `shape` its size; inf depth (no hit) outside."""
+    rows = jnp.arange(shape[0]) + offset[0]
+    cols = jnp.arange(shape[1]) + offset[1]
+    inside = ((rows >= 0) & (rows < depth.shape[0]))[:, None] & ((cols >= 0) & (cols < depth.shape[1]))[None, :]
+    rows, cols = jnp.clip(rows, 0, depth.shape[0] - 1), jnp.clip(cols, 0, depth.shape[1] - 1)
+    return jnp.where(inside, depth[rows][:, cols], jnp.inf), jnp.where(inside, shade[rows][:, cols], 0.0)
+
+
 @dataclasses.dataclass(frozen=True)
 class _Window:
     """A moving geom cast inside a (rows, cols) window of ROI samples."""
@@ -208,6 +219,7 @@ class _Patch:
     """The moving geoms of one body tree, drawn inside a (rows, cols) window of output pixels."""
 
     root: int  # the body tree's root body
+    groups: tuple[_GeomGroup, ...]  # the tree's geoms, by type
     corners: np.ndarray  # (geoms, 8, 3) bounding-box corners, each geom's frame
     geoms: np.ndarray  # (geoms,) ids, the corners' order
     rows: int
@@ -315,9 +327,10 @@ class Renderer:
         if windows is not None and patches is not None:
             raise ValueError("renderer: windows and patches are two ways to draw the moving geoms; give one")
         self.windows = None if windows is None else self._checked_windows(windows)
-        static_frame = jax.jit(lambda geom_id, cos: self._to_frame(self.shade(geom_id, cos)))
+        static_shade = jax.jit(self.shade)
         with jax.default_device(_host_device()):
-            self._static_frame = np.asarray(static_frame(self._static_layer[0], self._static_layer[2]))
+            self._static_shade = np.asarray(static_shade(self._static_layer[0], self._static_layer[2]))
+            self._static_frame = np.asarray(jax.jit(self._to_frame)(self._static_shade))
         self.patches = None if patches is None else self._checked_patches(patches)
 
     @property
@@ -373,7 +386,12 @@ class Renderer:
                 raise ValueError(f"patches: body {root}: ({rows}, {cols}) is not within 1..{n} pixels per side")
             corners = np.stack([_box_corners(kind, size) for _, kind, size in trees[root]])
             geoms = np.array([geom for geom, _, _ in trees[root]])
-            checked.append(_Patch(root, corners, geoms, int(rows), int(cols)))
+            groups = tuple(
+                _GeomGroup(g.kind, g.ids[np.isin(g.ids, geoms)], g.sizes[np.isin(g.ids, geoms)])
+                for g in self._moving_groups
+                if np.isin(g.ids, geoms).any()
+            )
+            checked.append(_Patch(root, groups, corners, geoms, int(rows), int(cols)))
         return tuple(checked)
 
     def with_patches(self, patches: dict[int, tuple[int, int]]) -> Renderer:
@@ -440,20 +458,28 @@ class Renderer:
     def _patched_frame(self, geom_xpos, geom_xmat):
         """`frame`, drawn inside the patches only: the static frame with each patch written in."""
         n, s = self.config.image_size, self.config.supersample
-        static = [jnp.asarray(x).reshape(n * s, n * s) for x in self._static_layer]
         directions = jnp.asarray(self._directions).reshape(n * s, n * s, 3)
-        frame = jnp.asarray(self._static_frame)
+        static_depth = jnp.asarray(self._static_layer[1]).reshape(n * s, n * s)
+        static_shade = jnp.asarray(self._static_shade).reshape(n * s, n * s)
         starts, _ = self.patch_starts(geom_xpos, geom_xmat)
+        hits = []  # each tree's own geoms in its own patch: (corner, shape, depth, shade), samples
         for patch, start in zip(self.patches, starts, strict=True):
-            corner, shape = (start[0] * s, start[1] * s), (patch.rows * s, patch.cols * s)
-            rays = jax.lax.dynamic_slice(directions, (*corner, 0), (*shape, 3)).reshape(-1, 3)
-            static_id, static_depth, static_cos = (jax.lax.dynamic_slice(x, corner, shape).ravel() for x in static)
-            # Every moving geom, not only this tree's: another tree may overlap the patch.
-            geom_id, depth, cos = _cast_groups(self._moving_groups, geom_xpos, geom_xmat, self._origin, rays)
-            in_front = depth < static_depth
-            shade = self.shade(jnp.where(in_front, geom_id, static_id), jnp.where(in_front, cos, static_cos))
-            pixels = self._to_frame(shade.reshape(shape), (patch.rows, patch.cols))
-            frame = jax.lax.dynamic_update_slice(frame, pixels, (start[0], start[1]))
+            corner, shape = start * s, (patch.rows * s, patch.cols * s)
+            rays = jax.lax.dynamic_slice(directions, (corner[0], corner[1], 0), (*shape, 3)).reshape(-1, 3)
+            geom_id, depth, cos = _cast_groups(patch.groups, geom_xpos, geom_xmat, self._origin, rays)
+            hits.append((corner, shape, depth.reshape(shape), self.shade(geom_id, cos).reshape(shape)))
+        frame = jnp.asarray(self._static_frame)
+        for p, (corner, shape, _, _) in enumerate(hits):
+            depth = jax.lax.dynamic_slice(static_depth, corner, shape)
+            shade = jax.lax.dynamic_slice(static_shade, corner, shape)
+            for q, (other_corner, _, other_depth, other_shade) in enumerate(hits):
+                if q != p:  # another tree, where its patch overlaps this one
+                    other_depth, other_shade = _read_at(other_depth, other_shade, corner - other_corner, shape)
+                in_front = other_depth < depth
+                depth = jnp.minimum(other_depth, depth)
+                shade = jnp.where(in_front, other_shade, shade)
+            pixels = self._to_frame(shade, (shape[0] // s, shape[1] // s))
+            frame = jax.lax.dynamic_update_slice(frame, pixels, (starts[p][0], starts[p][1]))
         return frame
 
     def _to_frame(self, shade, shape: tuple[int, int] | None = None) -> jax.Array:

@@ -343,52 +343,119 @@ def coarse_task_poses(env, rng: np.random.Generator, count: int, tool_z: float |
     return np.stack(xpos).astype(np.float32), np.stack(xmat).astype(np.float32)
 
 
+def over_ring_poses(env, rng: np.random.Generator, count: int):
+    """Geom poses with the tip within 15 mm of the ring's centre, at any roll: the tool's patch
+    overlaps the ring's, and the jaws pass over and beside its walls."""
+    model, data, g = env.mj_model, mujoco.MjData(env.mj_model), env.task.geometry
+    xpos, xmat = [], []
+    for _ in range(count):
+        data.qpos[:] = model.qpos0
+        ring_xy = env.task.positions_xy[rng.integers(len(env.task.positions_xy))]
+        tip = ring_xy + rng.uniform(-0.015, 0.015, 2)
+        data.qpos[g.tool_qpos] = [*tip, env.layout.tip_height * 1e-3, rng.uniform(-np.pi, np.pi), 0.0, 0.0]
+        data.qpos[g.jaw_qpos] = env.task.jaw_open
+        yaw = rng.uniform(0, 2 * np.pi)
+        data.qpos[g.ring_qpos : g.ring_qpos + 7] = [*ring_xy, env.task.ring_z, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        mujoco.mj_kinematics(model, data)
+        xpos.append(data.geom_xpos.copy())
+        xmat.append(data.geom_xmat.reshape(-1, 3, 3).copy())
+    return np.stack(xpos).astype(np.float32), np.stack(xmat).astype(np.float32)
+
+
 @pytest.fixture(scope="module")
-def windowed_and_full(env):
-    windowed = env.observation_renderer
-
-    def both(xpos, xmat):
-        return windowed.frame(xpos, xmat), env.renderer.frame(xpos, xmat), windowed.window_starts(xpos, xmat)[1]
-
-    return jax.jit(jax.vmap(both))
+def windowed(env):
+    """The renderer before patches: each moving geom in its own window of samples."""
+    renderer = env.renderer
+    return renderer.with_windows(renderer.fit_windows(*env.reachable_geom_poses()))
 
 
-def test_env_observations_cast_fewer_rays_in_windows(env):
-    windows = env.observation_renderer.windows
-    assert env.renderer.windows is None and windows is not None
-    samples = (env.config.render.image_size * env.config.render.supersample) ** 2
-    windowed_rays = sum(w.rows * w.cols for w in windows)
-    print(f"\nwindowed: {windowed_rays} ray-geom tests per frame against {len(windows) * samples} for the full cast")
-    assert windowed_rays * 5 < len(windows) * samples
+@pytest.fixture(scope="module")
+def drawn_and_full(env, windowed):
+    """(patched frame, windowed frame, full cast's frame, patches fit, windows fit), vmapped."""
+    patched = env.observation_renderer
+
+    def frames(xpos, xmat):
+        return (
+            patched.frame(xpos, xmat),
+            windowed.frame(xpos, xmat),
+            env.renderer.frame(xpos, xmat),
+            patched.patch_starts(xpos, xmat)[1],
+            windowed.window_starts(xpos, xmat)[1],
+        )
+
+    return jax.jit(jax.vmap(frames))
 
 
-def test_windowed_frames_equal_the_full_cast(env, windowed_and_full):
+def test_env_observations_cast_fewer_rays_in_patches(env, windowed):
+    patches = env.observation_renderer.patches
+    assert env.renderer.patches is None and patches is not None and env.observation_renderer.windows is None
+    assert sorted(p.root for p in patches) == [
+        env.mj_model.body(scene.RING_BODY).id,
+        env.mj_model.body("instrument").id,
+    ]
+    s = env.config.render.supersample
+    samples = (env.config.render.image_size * s) ** 2
+    patch_tests = sum(p.rows * p.cols * len(p.geoms) for p in patches) * s * s
+    window_tests = sum(w.rows * w.cols for w in windowed.windows)
+    full_tests = len(windowed.windows) * samples
+    print(f"\nray-geom tests per frame: patches {patch_tests}, windows {window_tests}, full cast {full_tests}")
+    assert patch_tests * 5 < full_tests
+
+
+def test_patched_and_windowed_frames_equal_the_full_cast(env, drawn_and_full):
     xpos, xmat = coarse_task_poses(env, np.random.default_rng(11), 48)
-    windowed, full, fits = (np.asarray(x) for x in windowed_and_full(xpos, xmat))
-    assert fits.all()
+    patched, windowed, full, patches_fit, windows_fit = (np.asarray(x) for x in drawn_and_full(xpos, xmat))
+    assert patches_fit.all() and windows_fit.all()
+    np.testing.assert_array_equal(patched, full)
     np.testing.assert_array_equal(windowed, full)
     assert (full != full[:, :1, :1]).any(axis=(1, 2)).all()  # not blank frames
 
 
-def test_window_check_flags_poses_outside_the_fitted_set(env, windowed_and_full):
-    """The tool raised 40 mm toward the camera grows beyond its windows: the check says so for
-    every frame that differs from the full cast (which is why the env's observation renderer
-    draws only the env's own states)."""
+def test_patches_composite_the_tool_over_the_ring(env, drawn_and_full):
+    """The tool over the ring: the two trees' patches overlap, and each draws the other's
+    geoms where they do (the jaws in front of a wall, a wall in front of a jaw)."""
+    xpos, xmat = over_ring_poses(env, np.random.default_rng(21), 32)
+    patched, _, full, fits, _ = (np.asarray(x) for x in drawn_and_full(xpos, xmat))
+    renderer = env.observation_renderer
+    starts = np.asarray(jax.vmap(lambda a, b: renderer.patch_starts(a, b)[0])(xpos, xmat))
+    sizes = np.array([(p.rows, p.cols) for p in renderer.patches])
+    overlap = np.all(
+        (starts[:, 0] < starts[:, 1] + sizes[1]) & (starts[:, 1] < starts[:, 0] + sizes[0]), axis=-1
+    )  # (frames,): the two patches' rectangles intersect
+    print(f"\nover the ring: the patches overlap in {overlap.sum()} of {len(overlap)} frames")
+    assert fits.all() and overlap.mean() > 0.9
+    np.testing.assert_array_equal(patched, full)
+
+
+def test_draw_checks_flag_poses_outside_the_fitted_set(env, drawn_and_full):
+    """The tool raised 40 mm toward the camera grows beyond its patch and its windows: the
+    checks say so for every frame that differs from the full cast (which is why the env's
+    observation renderer draws only the env's own states)."""
     xpos, xmat = coarse_task_poses(env, np.random.default_rng(12), 48, tool_z=env.layout.tip_height * 1e-3 + 0.04)
-    windowed, full, fits = (np.asarray(x) for x in windowed_and_full(xpos, xmat))
-    differs = (windowed != full).any(axis=(1, 2))
-    print(f"\nraised tool: {differs.sum()} of {len(differs)} frames differ, {(~fits).sum()} flagged")
-    assert differs.any()
-    assert not (differs & fits).any()
+    patched, windowed, full, patches_fit, windows_fit = (np.asarray(x) for x in drawn_and_full(xpos, xmat))
+    for name, frames, fits in (("patches", patched, patches_fit), ("windows", windowed, windows_fit)):
+        differs = (frames != full).any(axis=(1, 2))
+        print(f"\nraised tool, {name}: {differs.sum()} of {len(differs)} frames differ, {(~fits).sum()} flagged")
+        assert differs.any()
+        assert not (differs & fits).any()
 
 
-def test_windows_must_cover_the_moving_geoms(env):
-    windows = env.renderer.fit_windows(*coarse_task_poses(env, np.random.default_rng(13), 4))
+def test_windows_and_patches_must_cover_the_moving_geoms(env):
+    poses = coarse_task_poses(env, np.random.default_rng(13), 4)
+    windows = env.renderer.fit_windows(*poses)
     first = min(windows)
     with pytest.raises(ValueError, match="one per moving geom"):
         env.renderer.with_windows({k: v for k, v in windows.items() if k != first})
     with pytest.raises(ValueError, match="samples per side"):
         env.renderer.with_windows({**windows, first: (0, 4)})
+    patches = env.renderer.fit_patches(*poses)
+    first = min(patches)
+    with pytest.raises(ValueError, match="one per moving body tree"):
+        env.renderer.with_patches({k: v for k, v in patches.items() if k != first})
+    with pytest.raises(ValueError, match="pixels per side"):
+        env.renderer.with_patches({**patches, first: (65, 4)})
+    with pytest.raises(ValueError, match="give one"):
+        Renderer(env.mj_model, env.config.render, windows=windows, patches=patches)
 
 
 def test_the_observation_rays_are_public_read_only_and_what_cast_casts():
