@@ -108,25 +108,35 @@ class _GeomGroup:
     sizes: np.ndarray  # (G, 3) MuJoCo geom_size
 
 
+# The ray-primitive tests work on coordinates one at a time: o is a ray origin's (x, y, z) in
+# the geom's frame (scalars) and d the rays' directions there ((P,) arrays each), so each test
+# is elementwise on the rays and XLA fuses a whole cast into one loop, without (P, 3) arrays.
+def _safe(x):
+    """x pushed away from 0 by at least _EPS, keeping its sign (for a division)."""
+    return jnp.where(jnp.abs(x) < _EPS, jnp.where(x < 0, -_EPS, _EPS), x)
+
+
 def _box_hits(o, d, size):
-    """Entry distance and |cos| of incidence of rays on boxes; o (G,1,3), d (G,P,3)."""
-    safe = jnp.where(jnp.abs(d) < _EPS, jnp.where(d < 0, -_EPS, _EPS), d)
-    t1 = (-size[:, None, :] - o) / safe
-    t2 = (size[:, None, :] - o) / safe
-    t_near = jnp.minimum(t1, t2)
-    t_enter = jnp.max(t_near, axis=-1)
-    t_exit = jnp.min(jnp.maximum(t1, t2), axis=-1)
+    """Entry distance and |cos| of incidence of rays on a box of half sizes `size` (slabs)."""
+    near, far = [], []
+    for k in range(3):
+        t1 = (-size[k] - o[k]) / _safe(d[k])
+        t2 = (size[k] - o[k]) / _safe(d[k])
+        near.append(jnp.minimum(t1, t2))
+        far.append(jnp.maximum(t1, t2))
+    t_enter = jnp.maximum(jnp.maximum(near[0], near[1]), near[2])
+    t_exit = jnp.minimum(jnp.minimum(far[0], far[1]), far[2])
     hit = (t_exit >= t_enter) & (t_enter > 0)
-    face = jnp.argmax(t_near, axis=-1)
-    cos = jnp.abs(jnp.take_along_axis(d, face[..., None], axis=-1)[..., 0])
+    # The face entered is the slab entered last (the first of equals, as argmax picks).
+    first = (near[0] >= near[1]) & (near[0] >= near[2])
+    cos = jnp.where(first, jnp.abs(d[0]), jnp.where(near[1] >= near[2], jnp.abs(d[1]), jnp.abs(d[2])))
     return jnp.where(hit, t_enter, jnp.inf), cos
 
 
 def _cylinder_hits(o, d, size):
-    """Entry distance and |cos| on cylinders along local z (size: radius, half-height)."""
-    radius, half = size[:, None, 0], size[:, None, 1]
-    ox, oy, oz = o[..., 0], o[..., 1], o[..., 2]
-    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    """Entry distance and |cos| on a cylinder along local z (size: radius, half-height)."""
+    radius, half = size[0], size[1]
+    (ox, oy, oz), (dx, dy, dz) = o, d
     # Side: solved about the ray's closest approach to the axis, not as b^2 - ac, which
     # cancels catastrophically in float32 for a distant camera and millimetre radii.
     a = dx * dx + dy * dy
@@ -137,8 +147,7 @@ def _cylinder_hits(o, d, size):
     t_side = t_axis - jnp.sqrt(jnp.maximum(chord2, 0.0) / safe_a)
     side_ok = (chord2 >= 0) & (a > _EPS) & (t_side > 0) & (jnp.abs(oz + t_side * dz) <= half)
     cos_side = jnp.sqrt(jnp.maximum(chord2, 0.0) * a) / radius  # |n . d| at the entry point
-    safe_dz = jnp.where(jnp.abs(dz) < _EPS, _EPS, dz)
-    t_cap = (jnp.where(oz > 0, half, -half) - oz) / safe_dz  # the cap facing the origin
+    t_cap = (jnp.where(oz > 0, half, -half) - oz) / jnp.where(jnp.abs(dz) < _EPS, _EPS, dz)  # the cap facing o
     cap_x, cap_y = ox + t_cap * dx, oy + t_cap * dy
     cap_ok = (t_cap > 0) & (cap_x * cap_x + cap_y * cap_y <= radius * radius) & (jnp.abs(oz) > half)
     t_side = jnp.where(side_ok, t_side, jnp.inf)
@@ -147,11 +156,11 @@ def _cylinder_hits(o, d, size):
 
 
 def _sphere_hits(o, d, size):
-    """Entry distance and |cos| on spheres (size: radius); solved about the closest approach."""
-    radius = size[:, None, 0]
-    t_centre = -jnp.sum(o * d, axis=-1)
-    closest = o + t_centre[..., None] * d
-    chord2 = radius * radius - jnp.sum(closest * closest, axis=-1)  # (half chord)^2
+    """Entry distance and |cos| on a sphere (size: radius); solved about the closest approach."""
+    radius = size[0]
+    t_centre = -(o[0] * d[0] + o[1] * d[1] + o[2] * d[2])
+    closest = [o[k] + t_centre * d[k] for k in range(3)]
+    chord2 = radius * radius - (closest[0] * closest[0] + closest[1] * closest[1] + closest[2] * closest[2])
     t = t_centre - jnp.sqrt(jnp.maximum(chord2, 0.0))
     hit = (chord2 >= 0) & (t > 0)
     cos = jnp.sqrt(jnp.maximum(chord2, 0.0)) / radius
@@ -170,27 +179,31 @@ def _group_geoms(model: mujoco.MjModel, mask: np.ndarray) -> tuple[_GeomGroup, .
     return tuple(groups)
 
 
+def _to_local(vector, rot):
+    """A world vector's coordinates (each any shape) in a frame rotated by `rot` (local to world)."""
+    return tuple(vector[0] * rot[0, k] + vector[1] * rot[1, k] + vector[2] * rot[2, k] for k in range(3))
+
+
 def _cast_groups(groups, geom_xpos, geom_xmat, origin, directions):
-    """Nearest hit over groups of geoms: (geom_id or -1, depth or inf, |cos| of incidence)."""
-    if not groups:
-        num_rays = directions.shape[0]
-        return jnp.full(num_rays, -1, jnp.int32), jnp.full(num_rays, jnp.inf), jnp.zeros(num_rays)
-    depths, cosines = [], []
+    """Nearest hit over groups of geoms: (geom_id or -1, depth or inf, |cos| of incidence).
+
+    The geoms are tested one after the other in the groups' order; a nearer hit replaces the
+    one so far, so of equally near hits the first geom's stands.
+    """
+    directions = jnp.asarray(directions)
+    d_world = (directions[:, 0], directions[:, 1], directions[:, 2])
+    num_rays = directions.shape[0]
+    best_id, best, best_cos = jnp.full(num_rays, -1, jnp.int32), jnp.full(num_rays, jnp.inf), jnp.zeros(num_rays)
     for group in groups:
-        pos, rot = geom_xpos[group.ids], geom_xmat[group.ids]  # (G, 3), (G, 3, 3)
-        local_origin = jnp.einsum("gj,gjk->gk", origin - pos, rot)[:, None, :]  # (G, 1, 3)
-        local_dirs = jnp.einsum("pj,gjk->gpk", directions, rot)  # (G, P, 3)
-        t, cos = _HITS[group.kind](local_origin, local_dirs, jnp.asarray(group.sizes))
-        depths.append(t)
-        cosines.append(cos)
-    depth = jnp.concatenate(depths, axis=0)  # (G_total, P)
-    cosine = jnp.concatenate(cosines, axis=0)
-    ids = jnp.asarray(np.concatenate([g.ids for g in groups]).astype(np.int32))
-    nearest = jnp.argmin(depth, axis=0)  # (P,)
-    best = jnp.take_along_axis(depth, nearest[None], axis=0)[0]
-    cos = jnp.take_along_axis(cosine, nearest[None], axis=0)[0]
-    hit = jnp.isfinite(best)
-    return jnp.where(hit, ids[nearest], -1), best, jnp.where(hit, cos, 0.0)
+        for geom, size in zip(group.ids, group.sizes, strict=True):
+            pos, rot = geom_xpos[geom], geom_xmat[geom]
+            o = _to_local(jnp.asarray(origin) - pos, rot)
+            t, cos = _HITS[group.kind](o, _to_local(d_world, rot), [float(x) for x in size])
+            nearer = t < best
+            best_id = jnp.where(nearer, int(geom), best_id)
+            best = jnp.where(nearer, t, best)
+            best_cos = jnp.where(nearer, cos, best_cos)
+    return best_id, best, jnp.where(jnp.isfinite(best), best_cos, 0.0)
 
 
 def _read_at(depth, shade, offset, shape):
