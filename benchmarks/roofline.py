@@ -14,7 +14,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-_FMA_CHAIN = 256  # multiply-adds per element in the FLOP probe: far more arithmetic than traffic
+_FMA_CHAIN = 1024  # multiply-adds per element in the FLOP probe: far more arithmetic than traffic
 
 
 def cost_per_call(compiled) -> dict:
@@ -41,11 +41,11 @@ def measure_ceilings(num_elements: int | None = None, calls: int = 10) -> dict:
     """The default device's best copy bandwidth (bytes/s, read plus write) and float32
     multiply-add rate (FLOP/s), each the best of `calls` timed calls.
 
-    `num_elements` float32 per probe: by default 2**26 (256 MiB) on an accelerator, 2**22 on
-    the CPU.
+    `num_elements` float32 per probe: by default 2**28 (1 GiB) on an accelerator, 2**22 on the
+    CPU: enough that a call takes far longer than its launch.
     """
     if num_elements is None:
-        num_elements = 2**22 if jax.default_backend() == "cpu" else 2**26
+        num_elements = 2**22 if jax.default_backend() == "cpu" else 2**28
     x = jnp.linspace(0.0, 1.0, num_elements, dtype=jnp.float32)
     copy = jax.jit(lambda v: v + 1.0)
     copy_s = _best_seconds(copy, x, calls)
