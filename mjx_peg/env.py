@@ -137,7 +137,7 @@ class PegTransferEnv:
         """This env observed through `renderer`: a new env whose `render` (so its `reset`'s
         and `step`'s frames) is `renderer.frame(geom_xpos, geom_xmat)`, with its own jitted
         step and reset. Anything with `Renderer.frame`'s signature and output will do (e.g.
-        `env.renderer`, which casts every ray at every geom, unlike the windowed default).
+        `env.renderer`, which casts every ray at every geom, unlike the default in patches).
         It shares this env's model, task and constants; this env is unchanged."""
         env = object.__new__(type(self))
         env.__dict__.update(self.__dict__)
