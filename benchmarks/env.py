@@ -352,8 +352,8 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         "ceilings": None,
     }
     log(
-        f"bench env: backend {backend}, device {report['device_kind']} ({report['host_cpu']}), steps {steps}, "
-        f"instrument {config.instrument}"
+        f"bench env: backend {backend}, device {report['device_kind']}\n"
+        f"  host {report['host_cpu']}; {steps} steps a round, instrument {config.instrument}"
     )
     report["ceilings"] = measure_ceilings()
     ceilings = report["ceilings"]
@@ -398,8 +398,8 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             report["results"].append({"renderer": name, **figures})
             render_ms = figures.get("render_only", {}).get("median_ms_per_call", float("nan"))
             log(
-                f"  {name:<9} N={n:<6} {figures['steps_per_s']:,.0f} env-steps/s (best of {args.repeats} rounds);"
-                f" render alone {render_ms:.2f} ms per batch"
+                f"  {name:<9} N={n:<6} {figures['steps_per_s']:,.0f} env-steps/s (best of {args.repeats});"
+                f" render {render_ms:.2f} ms"
             )
         if report["agreement"] is None and runs:
             report["agreement"] = ray_agreement(env, jax.tree.map(lambda x: x[0], reached))
@@ -432,19 +432,18 @@ def format_table(report: dict) -> str:
         (
             "renderer",
             "N",
-            "compile s",
+            "compile",
             "ms/step",
             "env-steps/s",
-            "median round",
             f"vs {BASELINE}",
-            "render ms",
-            "of roof",
+            "render",
+            "roof",
         )
     ]
     by_key = {(r["renderer"], r["num_envs"]): r for r in report["results"]}
     for r in report["results"]:
         if "error" in r:
-            rows.append((r["renderer"], str(r["num_envs"]), "-", "-", "failed", "-", "", "-", "-"))
+            rows.append((r["renderer"], str(r["num_envs"]), "-", "-", "failed", "", "-", "-"))
             continue
         base = by_key.get((BASELINE, r["num_envs"]), {})
         ratio = f"{r['steps_per_s'] / base['steps_per_s']:.2f}x" if "steps_per_s" in base else ""
@@ -455,7 +454,6 @@ def format_table(report: dict) -> str:
                 f"{r['compile_s']:.1f}",
                 f"{r['median_ms_per_step']:.2f}",
                 f"{r['steps_per_s']:,.0f}",
-                f"{r['steps_per_s_median']:,.0f}",
                 ratio if r["renderer"] != BASELINE else "",
                 f"{r['render_only']['median_ms_per_call']:.2f}" if "render_only" in r else "-",
                 f"{100 * r['render_only']['roofline']['fraction']:.0f}%" if "render_only" in r else "-",
@@ -467,25 +465,24 @@ def format_table(report: dict) -> str:
         for row in rows
     ]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    lines.append("ms/step, render ms: median wall time of one batched call (the step; the renderer alone)")
-    lines.append("of roof: the renderer's frames/s against its roofline bound (XLA's bytes and FLOP per frame)")
+    lines.append("compile: s; env-steps/s: the best round's (the median round's is in the JSON)")
+    lines.append("ms/step, render: median ms of one batched call (the step; the renderer alone)")
+    lines.append("roof: the renderer's frames/s over its roofline bound (XLA's bytes, FLOP)")
     for r in report["results"]:
         roof = r.get("render_only", {}).get("roofline")
         if roof and r["num_envs"] == max(x["num_envs"] for x in report["results"]):
             lines.append(
-                f"  {r['renderer']}: {r['render_only']['bytes_per_frame'] / 1e3:,.1f} kB and "
-                f"{r['render_only']['flop_per_frame'] / 1e3:,.0f} kFLOP per frame; bound by {roof['bound']} "
+                f"  {r['renderer']}: {r['render_only']['bytes_per_frame'] / 1e3:,.0f} kB, "
+                f"{r['render_only']['flop_per_frame'] / 1e3:,.0f} kFLOP a frame; {roof['bound']}-bound "
                 f"at {roof['bound_frames_per_s']:,.0f} frames/s"
             )
     if report.get("frames_equal_full_cast") is not None:
-        lines.append(f"frames equal to the full cast's, pixel for pixel: {100 * report['frames_equal_full_cast']:.1f}%")
+        lines.append(f"frames equal to the full cast's: {100 * report['frames_equal_full_cast']:.1f}%")
     agreement = report.get("agreement")
     if agreement:
         missed = ", ".join(agreement["geoms_only_ours_hit"]) or "none"
-        lines.append(
-            f"rays where {BASELINE} hits the same geom as ours: {100 * agreement['geom_id_fraction']:.1f}%"
-            f" (geoms only ours hit: {missed})"
-        )
+        lines.append(f"rays where {BASELINE} hits the same geom as ours: {100 * agreement['geom_id_fraction']:.1f}%")
+        lines.append(f"  (geoms only ours hit: {missed})")
     return "\n".join(lines)
 
 
