@@ -21,7 +21,8 @@ def _frames(shape, seed=0):
 @pytest.mark.parametrize(
     "config, shape",
     [
-        (NetworkConfig(), (5, 64, 64, 4)),  # the gpu preset's network
+        (NetworkConfig(), (5, 64, 64, 4)),  # Nature DQN's network, the default
+        (NetworkConfig(conv_features=(16, 32), conv_kernels=(8, 4), conv_strides=(4, 2)), (5, 64, 64, 4)),  # the presets'
         (ODD, (2, 3, 67, 61, 4)),  # sizes the strides do not divide, two batch axes
         (ODD, (67, 61, 4)),  # no batch axis
     ],

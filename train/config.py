@@ -264,30 +264,42 @@ PRESETS: dict[str, TrainConfig] = {
         eval_envs=256,
         checkpoint_every=50,
     ),
-    # One GPU at scale: the cpu preset's learner (dueling head, 3-step returns, the auxiliary
-    # loss, DrQ's shift of 4, a success bonus of 100, Adam at 1e-3) with a hard target copy every
-    # 250 gradient steps, on 4096 envs x 4 steps of the kinematic instrument, 512 gradient steps
-    # of 1024 per epoch, with mixed precision and space-to-depth convolutions.
+    # One GPU at scale, sample-rich: the cpu preset's learner (its small network with a dueling
+    # head, 3-step returns, the auxiliary loss, DrQ's shift of 4, a success bonus of 100, Adam's
+    # step size falling from 1e-3 to 0, a Polyak-averaged target) on 4096 envs x 4 steps of the
+    # kinematic instrument, with 32 gradient steps of 1024 an epoch of 16,384 env steps (env
+    # steps are cheap on a GPU, gradient steps are the cost), in mixed precision with
+    # space-to-depth convolutions (docs/benchmarks.md, "GPU preset sweep").
     "gpu": TrainConfig(
         env=EnvConfig(instrument="kinematic"),
-        network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth", dueling=True),
+        network=NetworkConfig(
+            conv_features=(16, 32),
+            conv_kernels=(8, 4),
+            conv_strides=(4, 2),
+            hidden=256,
+            dtype="bfloat16",
+            conv_impl="space_to_depth",
+            dueling=True,
+        ),
         num_envs=4096,
         rollout_steps=4,
-        total_env_steps=655_360,
-        replay_ratio=1 / 32,
+        total_env_steps=6_553_600,
+        replay_ratio=1 / 512,
         buffer_size=250_000,
         learning_starts=20_000,
         batch_size=1024,
         learning_rate=1e-3,
-        target_period=250,
+        learning_rate_end=0.0,
+        target_update="polyak",
+        polyak_tau=0.005,
         n_step=3,
         aux_weight=1.0,
         augment_pad=4,
         success_bonus=100.0,
-        epsilon_decay_steps=100_000,
-        eval_every=4,  # 65,536 env steps
+        epsilon_decay_steps=1_000_000,
+        eval_every=10,  # 163,840 env steps
         eval_envs=1024,
-        checkpoint_every=20,  # a full checkpoint copies the 1 GB replay
+        checkpoint_every=100,  # a full checkpoint copies the 1 GB replay
     ),
     # A few seconds: for tests and smoke runs.
     "tiny": TrainConfig(
