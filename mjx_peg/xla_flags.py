@@ -45,7 +45,7 @@ def apply_default_flags(environ: MutableMapping[str, str] = os.environ) -> bool:
     environ["XLA_FLAGS"] = updated
     if environ is os.environ and _backends_started():
         warnings.warn(
-            f"JAX started before mjx_peg was imported, so {updated[len(current):].strip()} is not in "
+            f"JAX started before mjx_peg was imported, so {updated[len(current) :].strip()} is not in "
             "effect: large batches of envs can hang on the CPU. Import mjx_peg first, or set the "
             "flags in XLA_FLAGS.",
             RuntimeWarning,

@@ -11,6 +11,7 @@ import pytest
 from train.config import PRESETS, NetworkConfig
 from train.networks import QNetwork, forward_flops
 
+SMALL = dataclasses.replace(PRESETS["gpu"].network, dtype="float32", conv_impl="direct")
 ODD = NetworkConfig(conv_features=(8, 16, 8), conv_kernels=(6, 4, 3), conv_strides=(3, 2, 1), hidden=16)
 
 
@@ -22,7 +23,7 @@ def _frames(shape, seed=0):
     "config, shape",
     [
         (NetworkConfig(), (5, 64, 64, 4)),  # Nature DQN's network, the default
-        (NetworkConfig(conv_features=(16, 32), conv_kernels=(8, 4), conv_strides=(4, 2)), (5, 64, 64, 4)),  # the presets'
+        (SMALL, (5, 64, 64, 4)),  # the presets' network
         (ODD, (2, 3, 67, 61, 4)),  # sizes the strides do not divide, two batch axes
         (ODD, (67, 61, 4)),  # no batch axis
     ],

@@ -44,8 +44,13 @@ def timed(fn):
 def main():
     name, which = sys.argv[1], sys.argv[2]
     config = {"gpu": PRESETS["gpu"], "small": SMALL, "tiny": PRESETS["tiny"]}[which]
-    report = {"name": name, "config": which, "xla_flags": os.environ.get("XLA_FLAGS", ""),
-              "device": jax.devices()[0].device_kind, "import_s": time.perf_counter() - start}
+    report = {
+        "name": name,
+        "config": which,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "device": jax.devices()[0].device_kind,
+        "import_s": time.perf_counter() - start,
+    }
     trainer, report["trainer_s"] = timed(lambda: Trainer(config))
     rng = jax.random.PRNGKey(0)
     shapes, report["eval_shape_s"] = timed(lambda: jax.eval_shape(trainer._init, rng))
@@ -81,12 +86,15 @@ def main():
         collect_s = time.perf_counter() - tick
         state, _ = compiled["learn"](state)
         jax.block_until_ready(state)
-        epochs.append({"collect_ms": round(collect_s * 1e3, 2), "learn_ms": round((time.perf_counter() - tick - collect_s) * 1e3, 2)})
+        learn_s = time.perf_counter() - tick - collect_s
+        epochs.append({"collect_ms": round(collect_s * 1e3, 2), "learn_ms": round(learn_s * 1e3, 2)})
     report["epochs"] = epochs
     evals = []
     for seed in (1, 2):
-        _, seconds = timed(lambda: jax.block_until_ready(compiled["evaluate"](state.learner.params, jax.random.PRNGKey(seed), jnp.float32(0))))
-        evals.append(round(seconds, 3))
+        key = jax.random.PRNGKey(seed)
+        tick = time.perf_counter()
+        jax.block_until_ready(compiled["evaluate"](state.learner.params, key, jnp.float32(0)))
+        evals.append(round(time.perf_counter() - tick, 3))
     report["evaluate_s"] = evals
     print(json.dumps(report))
 
