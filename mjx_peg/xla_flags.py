@@ -5,13 +5,7 @@ thunk scheduler that it picks by default, the "concurrency optimized" one: every
 for work and the caller waits for the result, forever. On the 2-core machines of this
 project a batch of 256 or more envs hung within two calls; 8 or 64 envs ran 50 calls. The
 other scheduler ran 1024 envs for 200 calls, and the env step of 64 envs 22% faster, so
-mjx-peg turns the default one off.
-
-On the GPU, XLA tunes each matrix product of a program by compiling and timing Triton kernels
-for it, which is most of a cold compile of the training programs' products. With cuBLAS in
-their place (Triton GEMMs off) the `gpu` preset's programs compiled 1.5 to 3.2 s faster each on
-one H200 (the evaluation's 14.4 s in 11.2 s) and ran as fast (docs/benchmarks.md, "Compilation"),
-so mjx-peg turns them off too. A flag set in `XLA_FLAGS` by the user, either way, is left as it is.
+mjx-peg turns the default one off. A flag set in `XLA_FLAGS` by the user, either way, is left as it is.
 """
 
 from __future__ import annotations
@@ -21,15 +15,13 @@ import warnings
 from collections.abc import MutableMapping
 
 CPU_SCHEDULER_FLAG = "xla_cpu_enable_concurrency_optimized_scheduler"
-TRITON_GEMM_FLAG = "xla_gpu_enable_triton_gemm"
-DEFAULT_FLAGS = {CPU_SCHEDULER_FLAG: "false", TRITON_GEMM_FLAG: "false"}
-"""mjx-peg's flags and their values, each added unless `XLA_FLAGS` names it already."""
 
 
 def with_default_flags(xla_flags: str) -> str:
     """`xla_flags` (an `XLA_FLAGS` value) with mjx-peg's defaults added where it sets nothing."""
-    added = [f"--{name}={value}" for name, value in DEFAULT_FLAGS.items() if f"--{name}=" not in xla_flags]
-    return " ".join([xla_flags, *added]).strip()
+    if CPU_SCHEDULER_FLAG in xla_flags:
+        return xla_flags
+    return f"{xla_flags} --{CPU_SCHEDULER_FLAG}=false".strip()
 
 
 def apply_default_flags(environ: MutableMapping[str, str] = os.environ) -> bool:
@@ -45,9 +37,9 @@ def apply_default_flags(environ: MutableMapping[str, str] = os.environ) -> bool:
     environ["XLA_FLAGS"] = updated
     if environ is os.environ and _backends_started():
         warnings.warn(
-            f"JAX started before mjx_peg was imported, so {updated[len(current) :].strip()} is not in "
+            f"JAX started before mjx_peg was imported, so --{CPU_SCHEDULER_FLAG}=false is not in "
             "effect: large batches of envs can hang on the CPU. Import mjx_peg first, or set the "
-            "flags in XLA_FLAGS.",
+            "flag in XLA_FLAGS.",
             RuntimeWarning,
             stacklevel=2,
         )

@@ -11,7 +11,7 @@ import pytest
 from train.config import PRESETS, NetworkConfig
 from train.networks import QNetwork, forward_flops
 
-SMALL = dataclasses.replace(PRESETS["gpu"].network, dtype="float32", conv_impl="direct")
+SMALL = dataclasses.replace(PRESETS["gpu-sample-rich"].network, dtype="float32", conv_impl="direct")
 ODD = NetworkConfig(conv_features=(8, 16, 8), conv_kernels=(6, 4, 3), conv_strides=(3, 2, 1), hidden=16)
 
 

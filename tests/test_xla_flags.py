@@ -7,26 +7,21 @@ import textwrap
 
 import pytest
 
-from mjx_peg.xla_flags import CPU_SCHEDULER_FLAG, TRITON_GEMM_FLAG, apply_default_flags, with_default_flags
-
-DEFAULTS = f"--{CPU_SCHEDULER_FLAG}=false --{TRITON_GEMM_FLAG}=false"
+from mjx_peg.xla_flags import CPU_SCHEDULER_FLAG, apply_default_flags, with_default_flags
 
 
-def test_the_default_flags_are_added_to_what_the_user_set():
-    assert with_default_flags("") == DEFAULTS
+def test_the_scheduler_flag_is_added_to_what_the_user_set():
+    assert with_default_flags("") == f"--{CPU_SCHEDULER_FLAG}=false"
     assert with_default_flags("--xla_force_host_platform_device_count=2") == (
-        f"--xla_force_host_platform_device_count=2 {DEFAULTS}"
+        f"--xla_force_host_platform_device_count=2 --{CPU_SCHEDULER_FLAG}=false"
     )
 
 
 @pytest.mark.parametrize("value", ["true", "false"])
-@pytest.mark.parametrize("flag", [CPU_SCHEDULER_FLAG, TRITON_GEMM_FLAG])
-def test_a_choice_of_the_user_is_kept_and_the_other_default_added(flag, value):
-    environ = {"XLA_FLAGS": f"--{flag}={value}"}
-    assert apply_default_flags(environ)
-    (other,) = {CPU_SCHEDULER_FLAG, TRITON_GEMM_FLAG} - {flag}
-    assert environ["XLA_FLAGS"] == f"--{flag}={value} --{other}=false"
+def test_a_scheduler_choice_of_the_user_is_kept(value):
+    environ = {"XLA_FLAGS": f"--{CPU_SCHEDULER_FLAG}={value}"}
     assert not apply_default_flags(environ)
+    assert environ["XLA_FLAGS"] == f"--{CPU_SCHEDULER_FLAG}={value}"
 
 
 def test_applying_twice_changes_nothing_the_second_time():
@@ -56,7 +51,7 @@ def test_importing_mjx_peg_sets_the_flag_before_jax_starts():
         timeout=120,
     )
     assert result.returncode == 0, result.stderr
-    assert result.stdout.split() == ["False", *DEFAULTS.split()]
+    assert result.stdout.split() == ["False", f"--{CPU_SCHEDULER_FLAG}=false"]
 
 
 def test_a_late_import_warns_that_the_flag_is_not_in_effect():

@@ -264,13 +264,39 @@ PRESETS: dict[str, TrainConfig] = {
         eval_envs=256,
         checkpoint_every=50,
     ),
-    # One GPU at scale, sample-rich: the cpu preset's learner (its small network with a dueling
-    # head, 3-step returns, the auxiliary loss, DrQ's shift of 4, a success bonus of 100, Adam's
-    # step size falling from 1e-3 to 0, a Polyak-averaged target) on 4096 envs x 4 steps of the
-    # kinematic instrument, with 32 gradient steps of 1024 an epoch of 16,384 env steps (env
-    # steps are cheap on a GPU, gradient steps are the cost), in mixed precision with
-    # space-to-depth convolutions (docs/benchmarks.md, "GPU preset sweep").
+    # One GPU at scale: the cpu preset's learner (dueling head, 3-step returns, the auxiliary
+    # loss, DrQ's shift of 4, a success bonus of 100, Adam at 1e-3) with a hard target copy every
+    # 250 gradient steps, on 4096 envs x 4 steps of the kinematic instrument, 512 gradient steps
+    # of 1024 per epoch, with mixed precision and space-to-depth convolutions.
     "gpu": TrainConfig(
+        env=EnvConfig(instrument="kinematic"),
+        network=NetworkConfig(dtype="bfloat16", conv_impl="space_to_depth", dueling=True),
+        num_envs=4096,
+        rollout_steps=4,
+        total_env_steps=655_360,
+        replay_ratio=1 / 32,
+        buffer_size=250_000,
+        learning_starts=20_000,
+        batch_size=1024,
+        learning_rate=1e-3,
+        target_period=250,
+        n_step=3,
+        aux_weight=1.0,
+        augment_pad=4,
+        success_bonus=100.0,
+        epsilon_decay_steps=100_000,
+        eval_every=4,  # 65,536 env steps
+        eval_envs=1024,
+        checkpoint_every=20,  # a full checkpoint copies the 1 GB replay
+    ),
+    # One GPU, sample-rich: the cpu preset's learner (its small network with a dueling head,
+    # 3-step returns, the auxiliary loss, DrQ's shift of 4, a success bonus of 100, Adam's step
+    # size falling from 1e-3 to 0, a Polyak-averaged target) on 4096 envs x 4 steps of the
+    # kinematic instrument, 32 gradient steps of 1024 an epoch of 16,384 env steps (on a GPU env
+    # steps are cheap and gradient steps the cost), mixed precision, space-to-depth convolutions.
+    # The sweep's runs of it learned (docs/benchmarks.md, "GPU preset sweep"); it is not the `gpu`
+    # preset until it has run alone as one.
+    "gpu-sample-rich": TrainConfig(
         env=EnvConfig(instrument="kinematic"),
         network=NetworkConfig(
             conv_features=(16, 32),
