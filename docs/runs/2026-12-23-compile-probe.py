@@ -3,7 +3,7 @@
 at a time (not in threads), each with its kernel count, and then run (an epoch's two halves
 three times, the evaluation twice) to see what the compile flags cost at run time.
 
-    python3 docs/runs/2026-12-23-compile-probe.py NAME [gpu|small|tiny] > NAME.json
+    python3 docs/runs/2026-12-23-compile-probe.py NAME [gpu|small|tiny] [--compile-only] > NAME.json
 
 XLA_FLAGS (set by the caller) is recorded beside the figures.
 """
@@ -77,6 +77,8 @@ def main():
         print(program, report[program], file=sys.stderr, flush=True)
     report["ready_s"] = time.perf_counter() - start
     print(json.dumps(report), flush=True)  # the compile figures, should the run below fail
+    if "--compile-only" in sys.argv:
+        return
     state, report["run_init_s"] = timed(lambda: jax.block_until_ready(compiled["init"](rng)))
     epochs = []
     for _ in range(3):
