@@ -8,10 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from train.config import PRESETS, NetworkConfig
+from train.config import PRESETS, SMALL_NETWORK, NetworkConfig
 from train.networks import QNetwork, forward_flops
 
-SMALL = dataclasses.replace(PRESETS["gpu-sample-rich"].network, dtype="float32", conv_impl="direct")
 ODD = NetworkConfig(conv_features=(8, 16, 8), conv_kernels=(6, 4, 3), conv_strides=(3, 2, 1), hidden=16)
 
 
@@ -23,7 +22,7 @@ def _frames(shape, seed=0):
     "config, shape",
     [
         (NetworkConfig(), (5, 64, 64, 4)),  # Nature DQN's network, the default
-        (SMALL, (5, 64, 64, 4)),  # the presets' network
+        (SMALL_NETWORK, (5, 64, 64, 4)),  # the cpu and gpu-sample-rich presets' network
         (ODD, (2, 3, 67, 61, 4)),  # sizes the strides do not divide, two batch axes
         (ODD, (67, 61, 4)),  # no batch axis
     ],

@@ -226,6 +226,23 @@ class TrainConfig:
         return self.updates_per_epoch * (self.num_epochs - epoch + 1)
 
 
+SMALL_NETWORK = NetworkConfig(
+    conv_features=(16, 32), conv_kernels=(8, 4), conv_strides=(4, 2), hidden=256, dueling=True
+)
+"""The `cpu` and `gpu-sample-rich` presets' Q-network (DQN 2013's torso) with a dueling head."""
+
+_CPU_LEARNER = dict(
+    learning_rate=1e-3,
+    learning_rate_end=0.0,
+    target_update="polyak",
+    polyak_tau=0.005,
+    n_step=3,
+    aux_weight=1.0,
+    augment_pad=4,
+    success_bonus=100.0,
+)
+"""The `cpu` preset's learner (the ablation's winners), which `gpu-sample-rich` shares."""
+
 PRESETS: dict[str, TrainConfig] = {
     # The README's main command, sized for a 2-core CPU: 64x64 frames on the kinematic
     # instrument, a network whose convolutions run as matrix products ("im2col") with a dueling
@@ -236,14 +253,7 @@ PRESETS: dict[str, TrainConfig] = {
     # is good than a hard copy every 250 gradient steps (docs/benchmarks.md, "Stability").
     "cpu": TrainConfig(
         env=EnvConfig(render=RenderConfig(image_size=64, supersample=2), instrument="kinematic"),
-        network=NetworkConfig(
-            conv_features=(16, 32),
-            conv_kernels=(8, 4),
-            conv_strides=(4, 2),
-            hidden=256,
-            conv_impl="im2col",
-            dueling=True,
-        ),
+        network=dataclasses.replace(SMALL_NETWORK, conv_impl="im2col"),
         num_envs=96,
         rollout_steps=8,
         total_env_steps=192_000,
@@ -251,14 +261,7 @@ PRESETS: dict[str, TrainConfig] = {
         buffer_size=150_000,
         learning_starts=2_048,
         batch_size=64,
-        learning_rate=1e-3,
-        learning_rate_end=0.0,
-        target_update="polyak",
-        polyak_tau=0.005,
-        n_step=3,
-        aux_weight=1.0,
-        augment_pad=4,
-        success_bonus=100.0,
+        **_CPU_LEARNER,
         epsilon_decay_steps=30_000,
         eval_every=50,
         eval_envs=256,
@@ -298,15 +301,7 @@ PRESETS: dict[str, TrainConfig] = {
     # preset until it has run alone as one.
     "gpu-sample-rich": TrainConfig(
         env=EnvConfig(instrument="kinematic"),
-        network=NetworkConfig(
-            conv_features=(16, 32),
-            conv_kernels=(8, 4),
-            conv_strides=(4, 2),
-            hidden=256,
-            dtype="bfloat16",
-            conv_impl="space_to_depth",
-            dueling=True,
-        ),
+        network=dataclasses.replace(SMALL_NETWORK, dtype="bfloat16", conv_impl="space_to_depth"),
         num_envs=4096,
         rollout_steps=4,
         total_env_steps=6_553_600,
@@ -314,14 +309,7 @@ PRESETS: dict[str, TrainConfig] = {
         buffer_size=250_000,
         learning_starts=20_000,
         batch_size=1024,
-        learning_rate=1e-3,
-        learning_rate_end=0.0,
-        target_update="polyak",
-        polyak_tau=0.005,
-        n_step=3,
-        aux_weight=1.0,
-        augment_pad=4,
-        success_bonus=100.0,
+        **_CPU_LEARNER,
         epsilon_decay_steps=1_000_000,
         eval_every=10,  # 163,840 env steps
         eval_envs=1024,
