@@ -74,7 +74,9 @@ def train_main(argv: list[str]) -> int:
         rest,
         default=TrainCommand(config=PRESETS[preset]),
         prog="mjx-peg train",
-        description="Train a Double DQN policy. Presets: " + ", ".join(PRESETS) + " (default: cpu).",
+        description="Train a Double DQN policy. Presets: "
+        + ", ".join(f"{name} (default)" if name == "cpu" else name for name in PRESETS)
+        + ".",
     )
     if command is None:
         return 0
