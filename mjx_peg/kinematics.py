@@ -2,12 +2,12 @@
 
 `mjx.kinematics` serves every model: it groups the bodies by depth and gathers and scatters
 their joints' data in a scan over the tree, which for the peg-transfer scene's 7 bodies is
-4,895 traced operations, two thirds of an env step's. `TreeKinematics` walks the bodies in
-MuJoCo's order (a parent before its children) with the model's arrays as constants, as
-MuJoCo's `mj_kinematics` does, for models whose joints are free, slide and hinge joints and
-that have no mocap bodies. What depends on no joint is computed once, in numpy. It fills the
-same fields of an `mjx.Data` (the body, inertial, geom and site frames, the joints' anchors and
-axes, qpos with each free joint's quaternion normalized) in 1,427 operations.
+about 4,900 traced operations, most of what an env step traces and compiles. `TreeKinematics`
+walks the bodies in MuJoCo's order (a parent before its children) with the model's arrays as
+constants, as MuJoCo's `mj_kinematics` does, for models whose joints are free, slide and hinge
+joints and that have no mocap bodies; it fills the same fields of an `mjx.Data` (the body,
+inertial, geom and site frames, the joints' anchors and axes, qpos with each free joint's
+quaternion normalized) in a tenth of the operations.
 """
 
 from __future__ import annotations
