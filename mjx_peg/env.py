@@ -10,9 +10,8 @@ reset's draw comes from the state's own key, never from a cached first state.
 Two instruments (`EnvConfig.instrument`). "servo" steps the scene's position servos through
 `mjx.step`, and its `State` carries a whole `mjx.Data`. "kinematic" (the training presets')
 writes the setpoint to the tool's joints: its `State` carries `qpos` alone, and each step
-computes the poses once, from the new setpoint or, where the episode is done, from the fresh
-start's qpos. Poses come from `TreeKinematics` (`mjx_peg.kinematics`): what `mjx.kinematics`
-computes, in a third of the traced operations.
+computes the poses once (`mjx.kinematics`), from the new setpoint or, where the episode is
+done, from the fresh start's qpos.
 """
 
 from __future__ import annotations
@@ -27,7 +26,6 @@ from mujoco import mjx
 from mjx_peg import scene as scene_lib
 from mjx_peg.config import EnvConfig
 from mjx_peg.dimensions import MM, scene_dimensions
-from mjx_peg.kinematics import TreeKinematics
 from mjx_peg.renderer import Renderer, geom_poses
 from mjx_peg.task import NUM_ACTIONS, PegTask, grasp_offset
 
@@ -116,7 +114,6 @@ class PegTransferEnv:
                 "without contacts. MuJoCo (C) simulates them: mjx_peg.mujoco_env, the teleop runtime, "
                 "python3 -m train.sim_to_sim"
             ) from None
-        self._kinematics = TreeKinematics(self.mj_model)
         self.renderer = Renderer(self.mj_model, config.render)
         self.task = PegTask.from_model(self.mj_model, config)
         """The MDP's pure functions and static arrays, shared with the MuJoCo (C) env and the runtime."""
@@ -156,7 +153,7 @@ class PegTransferEnv:
 
     def physics(self, state: State) -> mjx.Data:
         """The `mjx.Data` of a state (batched or not), its poses computed: the servo
-        instrument's own data, or the kinematic instrument's `qpos` through `TreeKinematics`."""
+        instrument's own data, or the kinematic instrument's `qpos` through `mjx.kinematics`."""
         if state.data is not None:
             return state.data
         poses = self._poses
@@ -165,9 +162,8 @@ class PegTransferEnv:
         return poses(state.qpos)
 
     def _poses(self, qpos) -> mjx.Data:
-        """The poses of one qpos at rest (the base data's other fields): what `mjx.kinematics`
-        computes, by `TreeKinematics` (a third of the traced operations)."""
-        return self._kinematics(self._base_data.replace(qpos=qpos))
+        """`mjx.kinematics` of one qpos at rest (the base data's other fields)."""
+        return mjx.kinematics(self.mjx_model, self._base_data.replace(qpos=qpos))
 
     def reachable_geom_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Geom poses over the coarse task's reachable set: tip on a grid over the workspace
@@ -260,7 +256,7 @@ class PegTransferEnv:
         data = self._base_data.replace(qpos=qpos, ctrl=self.task.ctrl_for(setpoint))
         # Poses only: `mjx.step` runs the whole forward pass from qpos and qvel (zero here)
         # before it integrates, so the rest of `forward` would change nothing that follows.
-        data = self._kinematics(data)
+        data = mjx.kinematics(self.mjx_model, data)
         return data, setpoint, position
 
     @property
