@@ -253,8 +253,12 @@ class Trainer:
         """Compiles `init`, the epoch's two halves and `evaluate` ahead of time, up to `workers` at once.
 
         Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
-        as it is traced, so it overlaps the tracing of the next. The env's half ("collect")
-        takes longest and goes first. Returns once `init` and the epoch ("collect", "learn")
+        as it is traced, so it overlaps the tracing of the next. The env's half ("collect") takes
+        longest of the three that training needs and goes first of them. On a GPU the evaluation
+        goes before them all: it compiles longest (it resets and steps the env, two renderers),
+        and training reaches its first evaluations within seconds, so they wait for its program.
+        On a CPU it goes last: its first evaluation is minutes away, and the compilations share
+        the CPU's few cores with each other. Returns once `init` and the epoch ("collect", "learn")
         are compiled, with the seconds each compilation took ("lower": tracing): training can
         start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
         it, and its seconds join the returned dict when it is done. The calls then run without
@@ -284,12 +288,17 @@ class Trainer:
         abstract = self.abstract_state(shapes)
         seconds["lower"] += time.perf_counter() - tick
         evaluate_name = f"evaluate-{eval_episodes}"
-        lower_and_submit("collect", lambda: self._jit_half(self._collect_fn, shapes).lower(abstract))
-        lower_and_submit("learn", lambda: self._jit_half(self._learn_fn, shapes).lower(abstract))
-        lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))
         epsilon = jax.ShapeDtypeStruct((), jnp.float32)
         evaluate = self.evaluator.jitted(eval_episodes)
-        lower_and_submit(evaluate_name, lambda: evaluate.lower(abstract.learner.params, rng, epsilon))
+        lower_evaluate = lambda: evaluate.lower(abstract.learner.params, rng, epsilon)  # noqa: E731
+        evaluation_first = self.mesh.devices.flat[0].platform != "cpu"
+        if evaluation_first:
+            lower_and_submit(evaluate_name, lower_evaluate)
+        lower_and_submit("collect", lambda: self._jit_half(self._collect_fn, shapes).lower(abstract))
+        lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))
+        lower_and_submit("learn", lambda: self._jit_half(self._learn_fn, shapes).lower(abstract))
+        if not evaluation_first:
+            lower_and_submit(evaluate_name, lower_evaluate)
         pool.shutdown(wait=False)
         self._init_compiled = futures["init"].result()
         self._collect = futures["collect"].result()
