@@ -45,7 +45,6 @@ class RunLog:
         else:
             self.num_episodes = self._truncate(resume_epoch)
         self._episodes = self.episodes_path.open("a", newline="")
-        self._writer = csv.writer(self._episodes)
         self._eval = self.eval_path.open("a")
 
     def _truncate(self, epoch: int) -> int:
@@ -61,27 +60,33 @@ class RunLog:
         return len(rows)
 
     def episodes(self, epoch: int, first_env_step: int, num_envs: int, log) -> list[Episode]:
-        """Writes the episodes an epoch finished; returns their rows."""
-        finished = np.asarray(log.finished)  # (rollout_steps, num_envs)
-        steps, envs = np.nonzero(finished)
-        rows = []
-        for t, e in zip(steps, envs, strict=True):
-            rows.append(
-                Episode(
-                    episode=self.num_episodes,
-                    epoch=epoch,
-                    env_step=first_env_step + (int(t) + 1) * num_envs,
-                    env=int(e),
-                    episode_return=float(np.asarray(log.episode_return)[t, e]),
-                    length=int(np.asarray(log.episode_length)[t, e]),
-                    success=int(bool(np.asarray(log.success)[t, e])),
-                    position=int(np.asarray(log.position)[t, e]),
-                )
-            )
-            self.num_episodes += 1
-        self._writer.writerows(rows)
+        """Writes the episodes an epoch finished; returns their rows.
+
+        Column by column: on a GPU an epoch of 4096 envs can finish 1,800 episodes, and the
+        csv module's loop over their rows took about as long as the epoch itself.
+        """
+        steps, envs = np.nonzero(np.asarray(log.finished))  # of (rollout_steps, num_envs)
+        count = len(steps)
+
+        def column(values, dtype):  # the finished episodes' values, as Python numbers
+            return np.asarray(values)[steps, envs].astype(dtype).tolist()
+
+        columns = (
+            range(self.num_episodes, self.num_episodes + count),
+            [epoch] * count,
+            (first_env_step + (steps + 1) * num_envs).tolist(),
+            envs.tolist(),
+            column(log.episode_return, np.float64),
+            column(log.episode_length, np.int64),
+            column(log.success, np.int64),  # 0 or 1
+            column(log.position, np.int64),
+        )
+        self.num_episodes += count
+        # As csv.writer writes them: str of each field, "\r\n" after each row.
+        text = zip(*(map(str, values) for values in columns), strict=True)
+        self._episodes.write("".join(",".join(fields) + "\r\n" for fields in text))
         self._episodes.flush()
-        return rows
+        return list(map(Episode, *columns))
 
     def evaluation(self, record: dict) -> None:
         self._eval.write(json.dumps(record, sort_keys=True) + "\n")
