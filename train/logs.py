@@ -63,7 +63,7 @@ class RunLog:
         """Writes the episodes an epoch finished; returns their rows.
 
         Column by column: on a GPU an epoch of 4096 envs can finish 1,800 episodes, and the
-        csv module's loop over their rows took about as long as the epoch itself.
+        csv module's loop over their rows took a third as long as the epoch's device work.
         """
         steps, envs = np.nonzero(np.asarray(log.finished))  # of (rollout_steps, num_envs)
         count = len(steps)
