@@ -1,9 +1,12 @@
 """JAX's persistent compilation cache for the `mjx-peg` commands that compile.
 
-Compiling the env step and a training epoch takes most of a short run (on one H200 about
-90 s before the first evaluation of the `gpu` preset, 20 to 60 s per program on a 2-core
+Compiling the env step and a training epoch takes most of a short run (on one H200 6 to 26 s
+a program of the `gpu` presets, most of their time to 95%; 20 to 60 s a program on a 2-core
 CPU). With the cache on, a later process that compiles the same program (same config, same
-shapes, same JAX and device) loads it from disk instead.
+shapes, same JAX and device) loads it from disk instead. Small programs are cached too: the
+renderer's static layer, the copies of the state for checkpoints, the random key and the like
+compile in well under a second each on a GPU, but a run has a dozen or more of them, and
+without the cache it compiles every one of them again.
 
     MJX_PEG_COMPILE_CACHE=DIR    cache in DIR (default: ~/.cache/mjx-peg/jax)
     MJX_PEG_COMPILE_CACHE=off    no persistent cache
@@ -35,8 +38,9 @@ def cache_dir_from_environment(default_on: bool = True) -> pathlib.Path | None:
     return pathlib.Path(value).expanduser()
 
 
-def enable_compile_cache(directory: str | os.PathLike | None, min_compile_seconds: float = 1.0) -> pathlib.Path | None:
-    """Caches every compilation of this process that takes at least `min_compile_seconds` in `directory`.
+def enable_compile_cache(directory: str | os.PathLike | None, min_compile_seconds: float = 0.0) -> pathlib.Path | None:
+    """Caches every compilation of this process that takes at least `min_compile_seconds` in `directory`
+    (by default every one).
 
     Returns the folder, or None (and changes nothing) when `directory` is None. Raises
     ValueError when the folder cannot be created or written.

@@ -48,7 +48,7 @@ COMPILE_TWICE = textwrap.dedent(
     """
     import sys, jax, jax.numpy as jnp
     from mjx_peg.compile_cache import enable_compile_cache
-    enable_compile_cache(sys.argv[1], min_compile_seconds=0.0)
+    enable_compile_cache(sys.argv[1])  # by default also a program that compiles in milliseconds
     f = jax.jit(lambda x: jnp.sin(x) @ jnp.cos(x).T)
     print(float(f(jnp.ones((64, 64))).sum()))
     """
