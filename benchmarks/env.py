@@ -37,14 +37,16 @@ from benchmarks.host import cpu_model, package_version
 from benchmarks.roofline import cost_per_call, measure_ceilings, roofline
 from mjx_peg.config import INSTRUMENTS, EnvConfig
 from mjx_peg.env import PegTransferEnv, State, make_env
+from mjx_peg.patch_kernel import PatchKernel
 from mjx_peg.renderer import geom_poses
 from mjx_peg.usage import ArgumentParser, UsageError
 
 OURS = "pure-jax"
+KERNEL = "pallas"
 WINDOWED = "windowed"
 FULL_CAST = "full-cast"
 BASELINE = "mjx.ray"
-RENDERERS = (OURS, WINDOWED, FULL_CAST, BASELINE)
+RENDERERS = (OURS, KERNEL, WINDOWED, FULL_CAST, BASELINE)
 _VISIBLE_GROUPS = (1, 1, 1, 0, 0, 0)  # geom groups 0, 1, 2: what our renderer draws
 
 # Defaults per backend: the CPU run stays within about two minutes on two cores (a compile
@@ -68,8 +70,9 @@ class EnvBenchArgs:
     json_path: str | None = None
     """Also write the results to this JSON file."""
     renderers: tuple[str, ...] = RENDERERS
-    """Which steps to time: ours (patches), ours in per-geom windows, ours casting every ray at
-    every geom, mjx.ray."""
+    """Which steps to time: ours (patches), ours in patches as one Pallas kernel per frame
+    (interpreted where the backend is not a GPU), ours in per-geom windows, ours casting every
+    ray at every geom, mjx.ray."""
     instrument: str = EnvConfig.instrument
     """How the env moves the instrument (`EnvConfig.instrument`): "servo" or "kinematic"."""
 
@@ -160,6 +163,13 @@ def windowed_env(env: PegTransferEnv) -> PegTransferEnv:
     patches), the windows fitted over the env's reachable poses."""
     renderer = env.renderer
     return env.with_observation_renderer(renderer.with_windows(renderer.fit_windows(*env.reachable_geom_poses())))
+
+
+def kernel_env(env: PegTransferEnv) -> PegTransferEnv:
+    """`env` whose frames are drawn by `PatchKernel` (its patches, one Pallas kernel per frame;
+    through Pallas's interpreter unless the backend is a GPU)."""
+    kernel = PatchKernel(env.observation_renderer, interpret=jax.default_backend() != "gpu")
+    return env.with_observation_renderer(kernel)
 
 
 def full_cast_env(env: PegTransferEnv) -> PegTransferEnv:
@@ -321,7 +331,13 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
     num_envs = args.num_envs or _DEFAULT_NUM_ENVS.get(backend, _DEFAULT_NUM_ENVS_ACCELERATOR)
     steps = args.steps or _DEFAULT_STEPS.get(backend, _DEFAULT_STEPS_ACCELERATOR)
     env = make_env(config)
-    builders = {OURS: lambda e: e, WINDOWED: windowed_env, FULL_CAST: full_cast_env, BASELINE: mjx_ray_env}
+    builders = {
+        OURS: lambda e: e,
+        KERNEL: kernel_env,
+        WINDOWED: windowed_env,
+        FULL_CAST: full_cast_env,
+        BASELINE: mjx_ray_env,
+    }
     variants = {name: builders[name](env) for name in RENDERERS if name in args.renderers}
     shapes = jax.eval_shape(env.reset, jax.random.key(0))  # one State, traced once
     rc = config.render
@@ -349,6 +365,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         "results": [],
         "agreement": None,
         "frames_equal_full_cast": None,
+        "kernel_parity": None,
         "ceilings": None,
     }
     log(
@@ -394,7 +411,9 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             figures = _figures(run, n)
             if name in renders:
                 figures["render_only"] = _render_figures(renders[name], n, steps)
-                figures["render_only"]["roofline"] = roofline(figures["render_only"], ceilings)
+                # XLA's cost analysis does not see inside a Pallas kernel: no roofline for it.
+                counted = name != KERNEL
+                figures["render_only"]["roofline"] = roofline(figures["render_only"], ceilings) if counted else None
             report["results"].append({"renderer": name, **figures})
             render_ms = figures.get("render_only", {}).get("median_ms_per_call", float("nan"))
             log(
@@ -404,6 +423,8 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         if report["agreement"] is None and runs:
             report["agreement"] = ray_agreement(env, jax.tree.map(lambda x: x[0], reached))
             report["frames_equal_full_cast"] = frames_equal_full_cast(env, reached)
+            if KERNEL in variants:
+                report["kernel_parity"] = kernel_parity(env, variants[KERNEL], reached)
         del runs, renders
     return report
 
@@ -424,6 +445,21 @@ def frames_equal_full_cast(env: PegTransferEnv, data: mjx.Data) -> float:
     ours = jax.jit(jax.vmap(env.render))(data)
     full = jax.jit(jax.vmap(lambda d: env.renderer.frame(*geom_poses(d))))(data)
     return float(np.mean(np.all(np.asarray(ours) == np.asarray(full), axis=(1, 2))))
+
+
+def kernel_parity(env: PegTransferEnv, kernel_env: PegTransferEnv, data: mjx.Data) -> dict:
+    """How the kernel's frames of a batch of states compare with the pure-JAX renderer's, on
+    this device: the fraction of frames equal pixel for pixel, of pixels that differ, and the
+    largest difference in gray levels."""
+    ours = np.asarray(jax.jit(jax.vmap(env.render))(data), np.int16)
+    kernel = np.asarray(jax.jit(jax.vmap(kernel_env.render))(data), np.int16)
+    diff = np.abs(kernel - ours)
+    return {
+        "frames": int(diff.shape[0]),
+        "frames_equal": float(np.mean(np.all(diff == 0, axis=(1, 2)))),
+        "pixels_differ": float(np.mean(diff > 0)),
+        "max_gray_difference": int(diff.max(initial=0)),
+    }
 
 
 def format_table(report: dict) -> str:
@@ -456,7 +492,9 @@ def format_table(report: dict) -> str:
                 f"{r['steps_per_s']:,.0f}",
                 ratio if r["renderer"] != BASELINE else "",
                 f"{r['render_only']['median_ms_per_call']:.2f}" if "render_only" in r else "-",
-                f"{100 * r['render_only']['roofline']['fraction']:.0f}%" if "render_only" in r else "-",
+                f"{100 * r['render_only']['roofline']['fraction']:.0f}%"
+                if r.get("render_only", {}).get("roofline")
+                else "-",
             )
         )
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
@@ -468,6 +506,8 @@ def format_table(report: dict) -> str:
     lines.append("compile: s; env-steps/s: the best round's (the median round's is in the JSON)")
     lines.append("ms/step, render: median ms of one batched call (the step; the renderer alone)")
     lines.append("roof: the renderer's frames/s over its roofline bound (XLA's bytes, FLOP)")
+    if any(r["renderer"] == KERNEL for r in report["results"]):
+        lines.append(f"  {KERNEL}: none (XLA's cost analysis does not see inside the kernel)")
     for r in report["results"]:
         roof = r.get("render_only", {}).get("roofline")
         if roof and r["num_envs"] == max(x["num_envs"] for x in report["results"]):
@@ -478,6 +518,12 @@ def format_table(report: dict) -> str:
             )
     if report.get("frames_equal_full_cast") is not None:
         lines.append(f"frames equal to the full cast's: {100 * report['frames_equal_full_cast']:.1f}%")
+    parity = report.get("kernel_parity")
+    if parity is not None:
+        lines.append(
+            f"{KERNEL} frames equal to {OURS}'s: {100 * parity['frames_equal']:.1f}% of {parity['frames']}"
+            f" ({100 * parity['pixels_differ']:.3f}% of pixels differ, by at most {parity['max_gray_difference']})"
+        )
     agreement = report.get("agreement")
     if agreement:
         missed = ", ".join(agreement["geoms_only_ours_hit"]) or "none"

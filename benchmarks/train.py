@@ -30,6 +30,8 @@ class TrainBenchCommand:
     """Override the preset's budget of env steps."""
     seed: int | None = None
     """Override the preset's seed."""
+    kernel: str | None = None
+    """Override the preset's kernel for the env's frames (`RenderConfig.kernel`: xla, pallas)."""
     run_dir: str | None = None
     """Run folder (default: a fresh temporary folder)."""
     json_out: str | None = None
@@ -69,6 +71,12 @@ def main(argv: list[str]) -> int:
         config = dataclasses.replace(config, total_env_steps=command.total_env_steps)
     if command.seed is not None:
         config = dataclasses.replace(config, seed=command.seed)
+    if command.kernel is not None:
+        try:
+            render = dataclasses.replace(config.env.render, kernel=command.kernel)
+        except ValueError as error:
+            raise UsageError(f"--kernel: {error}") from None
+        config = dataclasses.replace(config, env=dataclasses.replace(config.env, render=render))
     run_dir = pathlib.Path(command.run_dir or tempfile.mkdtemp(prefix="mjx-peg-bench-")) / "run"
     device = jax.devices()[0]
     started = time.perf_counter()
@@ -92,6 +100,7 @@ def main(argv: list[str]) -> int:
         "device": f"{device.platform}:{device.device_kind}",
         "preset": command.preset,
         "seed": config.seed,
+        "kernel": config.env.render.kernel,
         "num_envs": config.num_envs,
         "target_success": command.target_success,
         "seconds_to_target": reached["wall_seconds"] if reached else None,

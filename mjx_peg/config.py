@@ -48,6 +48,9 @@ def check_field_types(instance) -> None:
             object.__setattr__(instance, field.name, float(value))  # plain Python numbers: JSON-ready
 
 
+KERNELS = ("xla", "pallas")
+
+
 @dataclasses.dataclass(frozen=True)
 class RenderConfig:
     """How observations are made from the endoscope camera."""
@@ -66,6 +69,10 @@ class RenderConfig:
     """Samples per image pixel along each axis; they are averaged (an area resize)."""
     frame_stack: int = 4
     """Number of most recent frames stacked into one observation."""
+    kernel: str = "xla"
+    """How the MJX training env draws its frames' patches: "xla" (the renderer's JAX ops) or
+    "pallas" (one Pallas kernel per frame, `mjx_peg.patch_kernel`: compiled by Triton on a
+    GPU, interpreted elsewhere). The same pixels; the env without contacts draws patches."""
 
     def __post_init__(self):
         check_field_types(self)
@@ -82,6 +89,7 @@ class RenderConfig:
         require(self.image_size > 0, "image_size", "must be positive")
         require(self.supersample >= 1, "supersample", "must be at least 1")
         require(self.frame_stack >= 1, "frame_stack", "must be at least 1")
+        require(self.kernel in KERNELS, "kernel", f"{self.kernel!r}: choose one of {KERNELS}")
 
 
 INSTRUMENTS = ("servo", "kinematic")
@@ -164,6 +172,11 @@ class EnvConfig:
             '"kinematic" moves the tool through whatever it meets; contacts need "servo"',
         )
         require(isinstance(self.render, RenderConfig), "render", "must be a RenderConfig")
+        require(
+            not (self.contacts and self.render.kernel == "pallas"),
+            "render.kernel",
+            '"pallas" draws patches, which the env with contacts does not use; choose "xla"',
+        )
 
     @property
     def observation_shape(self) -> tuple[int, int, int]:

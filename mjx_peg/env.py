@@ -26,6 +26,7 @@ from mujoco import mjx
 from mjx_peg import scene as scene_lib
 from mjx_peg.config import EnvConfig
 from mjx_peg.dimensions import MM, scene_dimensions
+from mjx_peg.patch_kernel import PatchKernel
 from mjx_peg.renderer import Renderer, geom_poses
 from mjx_peg.task import NUM_ACTIONS, PegTask, grasp_offset
 
@@ -124,6 +125,9 @@ class PegTransferEnv:
             # silhouettes each fit a patch fitted over the workspace, and only those are drawn.
             patches = self.renderer.fit_patches(*self.reachable_geom_poses())
             self.observation_renderer = self.renderer.with_patches(patches)
+            if config.render.kernel == "pallas":
+                interpret = jax.default_backend() != "gpu"
+                self.observation_renderer = PatchKernel(self.observation_renderer, interpret=interpret)
         self._bind_jitted()
 
     def _bind_jitted(self) -> None:

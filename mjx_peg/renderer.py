@@ -147,7 +147,8 @@ def _cylinder_hits(o, d, size):
     t_side = t_axis - jnp.sqrt(jnp.maximum(chord2, 0.0) / safe_a)
     side_ok = (chord2 >= 0) & (a > _EPS) & (t_side > 0) & (jnp.abs(oz + t_side * dz) <= half)
     cos_side = jnp.sqrt(jnp.maximum(chord2, 0.0) * a) / radius  # |n . d| at the entry point
-    t_cap = (jnp.where(oz > 0, half, -half) - oz) / jnp.where(jnp.abs(dz) < _EPS, _EPS, dz)  # the cap facing o
+    # The cap facing o (sign(oz) * half; where oz is 0, |oz| > half fails below).
+    t_cap = (jnp.sign(oz) * half - oz) / jnp.where(jnp.abs(dz) < _EPS, _EPS, dz)
     cap_x, cap_y = ox + t_cap * dx, oy + t_cap * dy
     cap_ok = (t_cap > 0) & (cap_x * cap_x + cap_y * cap_y <= radius * radius) & (jnp.abs(oz) > half)
     t_side = jnp.where(side_ok, t_side, jnp.inf)
@@ -167,7 +168,16 @@ def _sphere_hits(o, d, size):
     return jnp.where(hit, t, jnp.inf), cos
 
 
-_HITS = {"box": _box_hits, "cylinder": _cylinder_hits, "sphere": _sphere_hits}
+RAY_HITS = {"box": _box_hits, "cylinder": _cylinder_hits, "sphere": _sphere_hits}
+"""The ray-primitive tests by geom kind: `(o, d, size) -> (entry distance or inf, |cos| of
+incidence)`, o the rays' origin and d their directions, one coordinate at a time in the
+geom's frame (`to_local`), `size` its MuJoCo geom_size."""
+
+
+def lit(albedo, cos):
+    """Gray level of a surface of `albedo` hit at `cos` (the cosine between the ray and the
+    surface normal, clipped at 0): the ambient term plus the diffuse term times `cos`."""
+    return albedo * (_AMBIENT + _DIFFUSE * jnp.clip(cos, 0.0, 1.0))
 
 
 def _group_geoms(model: mujoco.MjModel, mask: np.ndarray) -> tuple[_GeomGroup, ...]:
@@ -179,9 +189,10 @@ def _group_geoms(model: mujoco.MjModel, mask: np.ndarray) -> tuple[_GeomGroup, .
     return tuple(groups)
 
 
-def _to_local(vector, rot):
-    """A world vector's coordinates (each any shape) in a frame rotated by `rot` (local to world)."""
-    return tuple(vector[0] * rot[0, k] + vector[1] * rot[1, k] + vector[2] * rot[2, k] for k in range(3))
+def to_local(vector, rot):
+    """A world vector's coordinates (each any shape) in a frame rotated by `rot` (local to
+    world; `rot[j][k]`, an array or nested sequences of scalars)."""
+    return tuple(vector[0] * rot[0][k] + vector[1] * rot[1][k] + vector[2] * rot[2][k] for k in range(3))
 
 
 def _cast_groups(groups, geom_xpos, geom_xmat, origin, directions):
@@ -197,8 +208,8 @@ def _cast_groups(groups, geom_xpos, geom_xmat, origin, directions):
     for group in groups:
         for geom, size in zip(group.ids, group.sizes, strict=True):
             pos, rot = geom_xpos[geom], geom_xmat[geom]
-            o = _to_local(jnp.asarray(origin) - pos, rot)
-            t, cos = _HITS[group.kind](o, _to_local(d_world, rot), [float(x) for x in size])
+            o = to_local(jnp.asarray(origin) - pos, rot)
+            t, cos = RAY_HITS[group.kind](o, to_local(d_world, rot), [float(x) for x in size])
             nearer = t < best
             best_id = jnp.where(nearer, int(geom), best_id)
             best = jnp.where(nearer, t, best)
@@ -356,6 +367,22 @@ class Renderer:
         """(P, 3) float32 unit vectors, world frame: the observation's rays, one per ROI sample,
         P = (image_size * supersample)**2 in row-major order (what `cast` and `frame` cast)."""
         return _read_only(self._directions)
+
+    @property
+    def static_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """The static geoms' layer at the observation's rays: depth ((P,) float32, inf for no
+        hit) and shade ((P,) float32 gray level), in `directions`' order."""
+        return _read_only(self._static_layer[1]), _read_only(self._static_shade)
+
+    @property
+    def static_frame(self) -> np.ndarray:
+        """(image_size, image_size) uint8: the observation frame of the static geoms alone."""
+        return _read_only(self._static_frame)
+
+    @property
+    def albedo(self) -> np.ndarray:
+        """(ngeom,) float32: each geom's gray albedo, which `shade` lights."""
+        return _read_only(self._albedo)
 
     def _checked_windows(self, windows: dict[int, tuple[int, int]]) -> tuple[_Window, ...]:
         n = self.config.image_size * self.config.supersample
@@ -594,12 +621,10 @@ class Renderer:
         return geom_id, depth, self.shade(geom_id, cos)
 
     def shade(self, geom_id, cos):
-        """Gray level in [0, 1] of ray hits: each geom's albedo, lit by the ambient term plus the
-        diffuse term times `cos` (the cosine between the ray and the surface normal, clipped at
-        0); 0 where `geom_id` is -1 (no hit). Any shape, elementwise."""
+        """Gray level in [0, 1] of ray hits: each geom's albedo lit by the headlight
+        (`lit`); 0 where `geom_id` is -1 (no hit). Any shape, elementwise."""
         albedo = jnp.asarray(self._albedo)[jnp.maximum(geom_id, 0)]
-        shade = albedo * (_AMBIENT + _DIFFUSE * jnp.clip(cos, 0.0, 1.0))
-        return jnp.where(geom_id >= 0, shade, 0.0)
+        return jnp.where(geom_id >= 0, lit(albedo, cos), 0.0)
 
     def observation_layer(self, geom_xpos, geom_xmat):
         """Like `cast` on the observation's rays, with the static geoms' layer precomputed."""

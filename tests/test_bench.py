@@ -25,6 +25,10 @@ def test_bench_env_writes_every_renderer(tmp_path, capsys):
         assert r["steps_per_s"] > 0 and r["seconds"] > 0 and r["compile_s"] > 0
         assert r["render_only"]["frames_per_s"] > 0
     assert 0.5 < report["agreement"]["geom_id_fraction"] <= 1.0
+    # The kernel, interpreted on the CPU, draws the pure-JAX renderer's frames; XLA cannot cost it.
+    assert report["kernel_parity"]["frames_equal"] == 1.0 and report["kernel_parity"]["frames"] == 2
+    assert results[bench_env.KERNEL]["render_only"]["roofline"] is None
+    assert results[bench_env.OURS]["render_only"]["roofline"]["fraction"] > 0
     table = capsys.readouterr().out
     assert bench_env.OURS in table and bench_env.BASELINE in table
 
@@ -47,6 +51,7 @@ def test_bench_env_times_the_kinematic_instrument(tmp_path):
         ["bench", "env", "--bogus"],
         ["bench", "env", "--instrument", "teleport"],
         ["bench", "train", "--preset", "nope"],
+        ["bench", "train", "--kernel", "cuda"],
         ["bench", "nope"],
         ["bench"],
     ],

@@ -30,6 +30,7 @@ from mjx_peg import EnvConfig, RenderConfig
         ("instrument", {"instrument": "teleport"}),
         ("instrument", {"instrument": "kinematic", "contacts": True}),
         ("render", {"render": {"image_size": 64}}),
+        ("render.kernel", {"contacts": True, "render": RenderConfig(kernel="pallas")}),
     ],
 )
 def test_invalid_env_config_names_field(field, kwargs):
@@ -56,6 +57,8 @@ def test_invalid_env_config_names_field(field, kwargs):
         ("image_size", {"image_size": -64}),
         ("supersample", {"supersample": 0}),
         ("frame_stack", {"frame_stack": 0}),
+        ("kernel", {"kernel": "triton"}),
+        ("kernel", {"kernel": "XLA"}),
     ],
 )
 def test_invalid_render_config_names_field(field, kwargs):
@@ -78,6 +81,7 @@ def test_invalid_render_config_names_field(field, kwargs):
         {"instrument": "kinematic"},
         {"scene_file": "/nowhere/scene.xml"},  # checked when the env loads it, not here
         {"render": RenderConfig(image_size=32, frame_stack=1, supersample=1)},
+        {"instrument": "kinematic", "render": RenderConfig(kernel="pallas")},
     ],
 )
 def test_valid_env_configs_construct(kwargs):
@@ -94,6 +98,7 @@ def test_valid_env_configs_construct(kwargs):
         {"roi": (191, 143, 1, 1)},
         {"frame_width": 640, "frame_height": 480, "roi": (100, 100, 400, 300), "image_size": 84},
         {"supersample": 1, "frame_stack": 1},
+        {"kernel": "pallas"},
     ],
 )
 def test_valid_render_configs_construct(kwargs):
