@@ -22,7 +22,8 @@ cast in its own patch only; each patch is then composited by depth with the stat
 with the other trees' hits where their patches overlap, shaded and averaged, and written into
 the static geoms' frame (computed once). Overlapping patches hold the same pixels where they
 overlap, so the order of the writes does not matter, and nothing but the patches' samples and
-the uint8 frame is read or written per frame.
+the uint8 frame is read or written per frame. `mjx_peg.patch_kernel` draws the same patches as
+one GPU kernel per frame.
 """
 
 from __future__ import annotations
