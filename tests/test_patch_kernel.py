@@ -78,3 +78,15 @@ def test_the_env_draws_with_the_kernel_when_configured(env):
     frames = jax.jit(jax.vmap(kernel_env.render))(data)
     np.testing.assert_array_equal(np.asarray(frames), np.asarray(jax.jit(jax.vmap(env.render))(data)))
     np.testing.assert_array_equal(np.asarray(states.obs[..., -1]), np.asarray(frames))
+
+
+def test_the_run_header_says_when_the_kernel_draws_the_frames():
+    from train.config import PRESETS
+    from train.run import envs_line
+
+    config, backend = PRESETS["tiny"], jax.default_backend()
+    assert envs_line(config, 1) == f"4 envs on 1 {backend} device(s)"
+    render = dataclasses.replace(config.env.render, kernel="pallas")
+    kernel_config = dataclasses.replace(config, env=dataclasses.replace(config.env, render=render))
+    interpreted = "" if backend == "gpu" else " (interpreted off a GPU)"
+    assert envs_line(kernel_config, 1) == f"4 envs on 1 {backend} device(s), frames by the Pallas kernel{interpreted}"

@@ -109,6 +109,16 @@ def _start_fresh(run_dir: pathlib.Path, config: TrainConfig) -> None:
     write_json_atomic(config_path, config_to_dict(config))
 
 
+def envs_line(config: TrainConfig, num_devices: int) -> str:
+    """The run header's line on the envs: how many, on which devices, and the Pallas kernel if
+    it draws their frames (interpreted, so slow, off a GPU)."""
+    backend = jax.default_backend()
+    line = f"{config.num_envs} envs on {num_devices} {backend} device(s)"
+    if config.env.render.kernel == "pallas":
+        line += ", frames by the Pallas kernel" + ("" if backend == "gpu" else " (interpreted off a GPU)")
+    return line
+
+
 def run_training(
     config: TrainConfig,
     run_dir: str | pathlib.Path,
@@ -160,7 +170,7 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         devices = trainer.mesh.devices.ravel()
         for line in (
             f"mjx-peg train: run folder {run_dir}",
-            f"{config.num_envs} envs on {len(devices)} {jax.default_backend()} device(s)",
+            envs_line(config, len(devices)),
             f"{config.num_epochs} epochs, each {config.steps_per_epoch} env steps and {config.updates_per_epoch} "
             "gradient steps",
             f"replay: {trainer.replay.capacity} transitions, {replay_bytes / 2**20:.1f} MiB ({memory})",
