@@ -168,8 +168,7 @@ def windowed_env(env: PegTransferEnv) -> PegTransferEnv:
 def kernel_env(env: PegTransferEnv) -> PegTransferEnv:
     """`env` whose frames are drawn by `PatchKernel` (its patches, one Pallas kernel per frame;
     through Pallas's interpreter unless the backend is a GPU)."""
-    kernel = PatchKernel(env.observation_renderer, interpret=jax.default_backend() != "gpu")
-    return env.with_observation_renderer(kernel)
+    return env.with_observation_renderer(PatchKernel(env.observation_renderer))
 
 
 def full_cast_env(env: PegTransferEnv) -> PegTransferEnv:

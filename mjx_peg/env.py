@@ -126,8 +126,7 @@ class PegTransferEnv:
             patches = self.renderer.fit_patches(*self.reachable_geom_poses())
             self.observation_renderer = self.renderer.with_patches(patches)
             if config.render.kernel == "pallas":
-                interpret = jax.default_backend() != "gpu"
-                self.observation_renderer = PatchKernel(self.observation_renderer, interpret=interpret)
+                self.observation_renderer = PatchKernel(self.observation_renderer)
         self._bind_jitted()
 
     def _bind_jitted(self) -> None:

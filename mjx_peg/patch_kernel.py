@@ -42,11 +42,12 @@ class PatchKernel:
     it; safe under `jit` and `vmap` (each frame of a batch is one program of the kernel's grid).
     """
 
-    def __init__(self, renderer: Renderer, *, interpret: bool = False, num_warps: int = 4):
+    def __init__(self, renderer: Renderer, *, interpret: bool | None = None, num_warps: int = 4):
         """Args:
         renderer: a renderer in patches (`Renderer.with_patches`; the training env's
             `observation_renderer`).
-        interpret: run the kernel through Pallas's interpreter (any backend, slow: tests).
+        interpret: run the kernel through Pallas's interpreter (any backend, slow); None:
+            unless JAX's default backend is a GPU.
         num_warps: Triton warps per program (per frame).
         """
         if renderer.patches is None:
@@ -82,7 +83,7 @@ class PatchKernel:
             self._kernel,
             out_shape=jax.ShapeDtypeStruct((n, n), jnp.uint8),
             input_output_aliases={5: 0},
-            interpret=interpret,
+            interpret=jax.default_backend() != "gpu" if interpret is None else interpret,
             compiler_params=plgpu.CompilerParams(num_warps=num_warps, num_stages=1),
             name="patched_frame",
         )

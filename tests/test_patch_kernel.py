@@ -49,7 +49,7 @@ def test_kernel_composites_overlapping_patches(env, kernel_and_reference):
 
 
 def test_kernel_lowers_through_triton_for_cuda(env):
-    kernel = PatchKernel(env.observation_renderer)
+    kernel = PatchKernel(env.observation_renderer, interpret=False)
     xpos, xmat = coarse_task_poses(env, np.random.default_rng(0), 2)
     lowered = jax.jit(jax.vmap(kernel.frame)).trace(xpos, xmat).lower(lowering_platforms=("cuda",))
     text = lowered.as_text()
