@@ -413,6 +413,8 @@ def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_trainer,
     first = run_training(tiny_config, run_b, progress=False, stop_after_epochs=2)
     assert first.epochs == 2 and RunCheckpoints(run_b, 2).latest_epoch() == 2
     printed = capsys.readouterr().out
+    # `tiny_run` stored its traced programs beside the compile cache: this run loaded them.
+    assert "4 traced programs loaded in" in printed and "tracing" not in printed
     # The replay's size line: transitions of frame bytes plus the per-step fields.
     assert tiny_trainer.replay.bytes_per_transition() == 64 * 64 + 14
     mib = tiny_config.buffer_size * (64 * 64 + 14) / 2**20

@@ -29,6 +29,7 @@ from train.config import TrainConfig
 from train.ddqn import DDQN
 from train.evaluation import EvalResult, Evaluator
 from train.losses import learning_rewards
+from train.program_store import CompiledProgram, ProgramStore, StoredProgram
 from train.replay import FrameReplay, Item, ReplayState
 from train.sharding import barrier, data_mesh, ready_everywhere, split_along, to_host
 
@@ -130,6 +131,7 @@ class Trainer:
     def __init__(self, config: TrainConfig, devices=None, algorithm: Algorithm | None = None):
         self.config = config
         self.env = make_env(config.env)
+        self._default_algorithm = algorithm is None
         if algorithm is None:
             algorithm = DDQN.from_config(config, self.env.num_actions, self.env.observation_shape)
         self.algorithm = algorithm
@@ -249,7 +251,9 @@ class Trainer:
         halves = {"collect": self._collect_fn, "learn": self._learn_fn}
         return {name: self._jit_half(half, state).lower(state) for name, half in halves.items()}
 
-    def compile(self, eval_episodes: int | None = None, workers: int = 4) -> dict[str, float]:
+    def compile(
+        self, eval_episodes: int | None = None, workers: int = 4, store: ProgramStore | None = None
+    ) -> dict[str, float]:
         """Compiles `init`, the epoch's two halves and `evaluate` ahead of time, up to `workers` at once.
 
         Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
@@ -263,8 +267,15 @@ class Trainer:
         start while the evaluation compiles. The first `evaluate` of `eval_episodes` waits for
         it, and its seconds join the returned dict when it is done. The calls then run without
         compiling, for a state made by `init` (or restored with `state_shardings`).
+
+        With a `store` (`train.program_store`), on one device of one process and the config's own
+        algorithm, the programs are traced once for every run of the same code and config: a
+        program the store holds is loaded instead of traced ("lower" is then loading), and one it
+        lacks is traced, exported and stored. Elsewhere `store` is not used.
         """
         eval_episodes = eval_episodes or self.config.eval_envs
+        if store is not None and self._can_store:
+            return self._compile_stored(store, eval_episodes, workers)
         rng = jax.random.PRNGKey(self.config.seed)
         seconds = {"lower": 0.0}
 
@@ -305,6 +316,52 @@ class Trainer:
         self._learn_half = futures["learn"].result()
         self.evaluator.pending[eval_episodes] = futures[evaluate_name]
         barrier("compiled ahead")
+        return seconds
+
+    @property
+    def _can_store(self) -> bool:
+        """Whether `compile` may use a program store: one device, one process, the config's
+        own algorithm (whose code the store's key covers)."""
+        return self.mesh.size == 1 and jax.process_count() == 1 and self._default_algorithm
+
+    def _compile_stored(self, store: ProgramStore, eval_episodes: int, workers: int) -> dict[str, float]:
+        """`compile` through a program store: `init` first (its output's shapes are the
+        state's), then the others in `compile`'s order."""
+        rng = jax.random.PRNGKey(self.config.seed)
+        seconds = {"lower": 0.0}
+        pool = concurrent.futures.ThreadPoolExecutor(max(1, workers))
+
+        def compile_one(name, program, lowered):
+            tick = time.perf_counter()
+            compiled = CompiledProgram(program, lowered.compile())
+            seconds[name] = time.perf_counter() - tick
+            return compiled
+
+        def submit(name, fn, *args, donate=False):
+            tick = time.perf_counter()
+            program, _ = store.get_or_trace(name, lambda: StoredProgram.trace(fn, *args))
+            lowered = program.lower(donate)
+            seconds["lower"] += time.perf_counter() - tick
+            return program, pool.submit(compile_one, name, program, lowered)
+
+        init, init_future = submit("init", self._init, rng)
+        shapes = init.out_shapes
+        epsilon = jax.ShapeDtypeStruct((), jnp.float32)
+        evaluate_name = f"evaluate-{eval_episodes}"
+        evaluate = self.evaluator.jitted(eval_episodes)
+        evaluation_first = self.mesh.devices.flat[0].platform != "cpu"
+        futures = {}
+        if evaluation_first:
+            _, futures[evaluate_name] = submit(evaluate_name, evaluate, shapes.learner.params, rng, epsilon)
+        _, futures["collect"] = submit("collect", self._collect_fn, shapes, donate=True)
+        _, futures["learn"] = submit("learn", self._learn_fn, shapes, donate=True)
+        if not evaluation_first:
+            _, futures[evaluate_name] = submit(evaluate_name, evaluate, shapes.learner.params, rng, epsilon)
+        pool.shutdown(wait=False)
+        self._init_compiled = init_future.result()
+        self._collect = futures["collect"].result()
+        self._learn_half = futures["learn"].result()
+        self.evaluator.pending[eval_episodes] = futures[evaluate_name]
         return seconds
 
     def _rollout_step(self, carry: _Rollout, _) -> tuple[_Rollout, RolloutLog]:

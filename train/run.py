@@ -30,6 +30,7 @@ from train.config import TrainConfig
 from train.evaluation import random_policy_success
 from train.logs import EVAL_ROW_HEADER, RunLog, eval_summary
 from train.loop import Trainer
+from train.program_store import ProgramStore
 from train.run_dir import RunLock, check_memory, set_aside_incomplete_run
 from train.run_evaluations import RunEvaluations
 
@@ -178,7 +179,8 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
             "compiling the training programs (init, collect, learn) ...",
         ):
             print(line, flush=True)
-        compile_seconds = trainer.compile(config.eval_envs)  # the evaluation's goes on in a thread
+        store = ProgramStore.beside_compile_cache(config, devices)
+        compile_seconds = trainer.compile(config.eval_envs, store=store)  # the evaluation's goes on in a thread
         state = trainer.init()
         if resume_epoch is not None:
             state = checkpoints.restore(resume_epoch, trainer.abstract_state(state))
@@ -186,7 +188,10 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         seconds = dict(compile_seconds)
         tracing = seconds.pop("lower", 0.0)
         programs = ", ".join(f"{name} {value:.0f} s" for name, value in seconds.items())
-        print(f"compiled in {time.perf_counter() - started:.0f} s ({programs}; tracing {tracing:.0f} s)", flush=True)
+        traced = f"tracing {tracing:.0f} s"
+        if store is not None and store.loaded:
+            traced = f"{len(store.loaded)} traced programs loaded in {tracing:.1f} s"
+        print(f"compiled in {time.perf_counter() - started:.0f} s ({programs}; {traced})", flush=True)
         if f"evaluate-{config.eval_envs}" not in compile_seconds:
             print("the evaluation's program compiles while training starts", flush=True)
         last_epoch = config.num_epochs if stop_after_epochs is None else min(stop_after_epochs, config.num_epochs)

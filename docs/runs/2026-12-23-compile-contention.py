@@ -42,9 +42,7 @@ else:
         "collect": lambda: trainer._jit_half(trainer._collect_fn, shapes).lower(abstract),
         "init": lambda: trainer._jit_init(shapes).lower(rng),
         "learn": lambda: trainer._jit_half(trainer._learn_fn, shapes).lower(abstract),
-        "evaluate": lambda: trainer.evaluator.jitted(config.eval_envs).lower(
-            abstract.learner.params, rng, epsilon
-        ),
+        "evaluate": lambda: trainer.evaluator.jitted(config.eval_envs).lower(abstract.learner.params, rng, epsilon),
     }
     lowered = {name: lowerers[name]() for name in mode.split(",")}
     report["lower_s"] = time.perf_counter() - tick

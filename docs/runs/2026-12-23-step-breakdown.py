@@ -31,12 +31,10 @@ class StaticFrame:
         return self.frame_array + 0 * geom_xpos[0, 0].astype(jnp.uint8)
 
 
-def timed(fn, make_args, calls=10):
-    jax.block_until_ready(fn(*make_args()))
+def timed(fn, args, calls=10):
+    jax.block_until_ready(fn(*args))
     times = []
     for _ in range(calls):
-        args = make_args()
-        jax.block_until_ready(args)
         tick = time.perf_counter()
         jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - tick)
@@ -64,11 +62,11 @@ for n in map(int, sys.argv[1:]):
     frame = jax.jit(jax.vmap(env.render))(data)
     row = {
         "num_envs": n,
-        "step_ms": timed(step, lambda: (states, actions)),
-        "step_without_drawing_ms": timed(jax.jit(no_drawing.batch_step), lambda: (states, actions)),
-        "poses_and_measures_ms": timed(jax.jit(poses), lambda: (states, actions)),
-        "frames_ms": timed(jax.jit(jax.vmap(env.render)), lambda: (data,)),
-        "push_ms": timed(jax.jit(jax.vmap(env.task.push_frame)), lambda: (states.obs, frame, reset)),
+        "step_ms": timed(step, (states, actions)),
+        "step_without_drawing_ms": timed(jax.jit(no_drawing.batch_step), (states, actions)),
+        "poses_and_measures_ms": timed(jax.jit(poses), (states, actions)),
+        "frames_ms": timed(jax.jit(jax.vmap(env.render)), (data,)),
+        "push_ms": timed(jax.jit(jax.vmap(env.task.push_frame)), (states.obs, frame, reset)),
     }
     print(json.dumps(row), flush=True)
     report["results"].append(row)
