@@ -10,7 +10,7 @@ compile cache.
 
 A program is stored under a key that covers everything its trace depends on: the program's
 name, the training config, the bytes of the `mjx_peg` and `train` packages (code and scene
-assets), the versions of JAX, MuJoCo, Flax, optax and numpy, the backend, device kind and
+assets), the versions of JAX, MuJoCo, Flax, optax, chex and numpy, the backend, device kind and
 count, and `XLA_FLAGS`. Change any of them and the run traces again. Programs are exported
 flat (a list of arrays in, a list out) with their pytree structures pickled beside them.
 An entry that cannot be read is traced again and replaced, with a warning.
@@ -34,7 +34,7 @@ from jax import export
 SUFFIX = ".jaxexport"
 PACKAGES = ("mjx_peg", "train")
 """The packages whose bytes are part of every key: the code that traces the programs."""
-LIBRARIES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "numpy")
+LIBRARIES = ("jax", "jaxlib", "jax-cuda12-plugin", "mujoco", "mujoco-mjx", "flax", "optax", "chex", "numpy")
 _TRITON_CALL = "__gpu$xla.gpu.triton"  # the Pallas kernel's custom call on a GPU
 
 
