@@ -85,5 +85,8 @@ def quat_from_matrix(rotation: np.ndarray) -> np.ndarray:
 
 def quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     """The angle (degrees) of the rotation between two unit quaternions, sign-blind."""
-    dot = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
-    return math.degrees(2.0 * math.acos(min(1.0, dot)))
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    relative = quat_multiply(quat_conjugate(a / np.linalg.norm(a)), b / np.linalg.norm(b))
+    # atan2 of the relative rotation's sine and cosine parts, not acos of the dot product: the
+    # arc cosine loses half the digits near 1, so equal rotations would come out ~1e-6 deg apart.
+    return math.degrees(2.0 * math.atan2(float(np.linalg.norm(relative[1:])), abs(float(relative[0]))))
