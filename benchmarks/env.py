@@ -421,11 +421,17 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
             )
         if report["agreement"] is None and runs:
             report["agreement"] = ray_agreement(env, jax.tree.map(lambda x: x[0], reached))
-            report["frames_equal_full_cast"] = frames_equal_full_cast(env, reached)
+            # The full cast of every ray at every geom needs ~1 MB a frame: a sample of the states.
+            sample = jax.tree.map(lambda x: x[:PARITY_STATES], reached)
+            report["frames_equal_full_cast"] = frames_equal_full_cast(env, sample)
             if KERNEL in variants:
-                report["kernel_parity"] = kernel_parity(env, variants[KERNEL], reached)
+                report["kernel_parity"] = kernel_parity(env, variants[KERNEL], sample)
         del runs, renders
     return report
+
+
+PARITY_STATES = 4096
+"""The most reached states whose frames the renderers' parity checks compare (the first N's)."""
 
 
 def patch_ray_tests(env: PegTransferEnv) -> int | None:

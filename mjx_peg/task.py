@@ -117,6 +117,27 @@ def _array_module(*values):
     return jnp if any(isinstance(v, jax.Array | jax.core.Tracer) for v in values) else np
 
 
+_PIXEL_WORDS = {2: jnp.uint16, 4: jnp.uint32}
+"""Frame stacks whose bytes of one pixel make one unsigned word, by stack size."""
+
+
+def _push_frame_in_words(obs, frame, fresh):
+    """`PegTask.push_frame` on a JAX stack of 2 or 4 frames, each pixel's stack as one word.
+
+    Shifting a stack along its last axis of 2 or 4 bytes runs on a GPU at a fraction of the
+    memory bandwidth (one byte per lane). Seen as one little-endian word per pixel (the oldest
+    frame in the lowest byte), the shift is a word shifted right by a byte with the new frame
+    in the top byte: one read and one write of the stack, the same bytes.
+    """
+    word = _PIXEL_WORDS[obs.shape[-1]]
+    top = 8 * (obs.shape[-1] - 1)
+    stacks = jax.lax.bitcast_convert_type(obs, word)
+    new = frame.astype(word)
+    pushed = (stacks >> 8) | (new << top)
+    repeated = new * word(sum(1 << (8 * i) for i in range(obs.shape[-1])))
+    return jax.lax.bitcast_convert_type(jnp.where(fresh, repeated, pushed), jnp.uint8)
+
+
 def _next_setpoint(setpoint, action, steps, low, high):
     """The setpoint plus the action's step, clamped; out-of-range action indices are clipped."""
     xp = _array_module(setpoint, action)
@@ -315,6 +336,8 @@ class PegTask:
         """The frame stack after a new frame: shifted with the frame last, or (`fresh`, as a
         reset does) the frame repeated `frame_stack` times. numpy in, numpy out."""
         xp = _array_module(obs, frame, fresh)
+        if xp is jnp and obs.shape[-1] in _PIXEL_WORDS:
+            return _push_frame_in_words(obs, frame, fresh)
         pushed = xp.concatenate([obs[..., 1:], frame[..., None]], axis=-1)
         return xp.where(fresh, self.first_stack(frame), pushed)
 

@@ -13,7 +13,7 @@ import pytest
 
 from mjx_peg import NUM_ACTIONS, action_table, paper_reward
 from mjx_peg.dimensions import RingDimensions
-from mjx_peg.task import D_THRESHOLD_MM, grasp_errors, grasp_offset, ring_sides
+from mjx_peg.task import D_THRESHOLD_MM, _push_frame_in_words, grasp_errors, grasp_offset, ring_sides
 
 
 # ----------------------------------------------------------------------------------------
@@ -314,3 +314,25 @@ def test_grasp_offset_is_the_signed_form_of_the_grasp_errors():
         turned = jaw - np.radians(float(signed))
         _, corrected, _ = grasp_errors(tip, np.array([np.cos(turned), np.sin(turned)]), ring, rot, midpoints, normals)
         assert float(corrected) == pytest.approx(0.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("stack", [2, 4])
+def test_the_frame_push_under_jit_is_the_numpy_push(short_env, stack):
+    """On JAX arrays a stack of 2 or 4 frames is pushed as one word per pixel (a byte shift):
+    the same bytes as numpy's shift along the stack axis, and a fresh stack repeats the frame."""
+    rng = np.random.default_rng(stack)
+    obs = rng.integers(0, 256, (6, 5, 7, stack), dtype=np.uint8)
+    frame = rng.integers(0, 256, (6, 5, 7), dtype=np.uint8)
+    fresh = np.array([False, True, False, True, False, False])
+    expected = np.where(
+        fresh[:, None, None, None],
+        np.repeat(frame[..., None], stack, axis=-1),
+        np.concatenate([obs[..., 1:], frame[..., None]], axis=-1),
+    )
+    # The env's stack of 4 through the task; a stack of 2 through the same word push.
+    push = short_env.task.push_frame if stack == short_env.observation_shape[-1] else _push_frame_in_words
+    got = jax.jit(jax.vmap(push))(jnp.asarray(obs), jnp.asarray(frame), jnp.asarray(fresh))
+    assert got.dtype == jnp.uint8 and got.shape == obs.shape
+    np.testing.assert_array_equal(np.asarray(got), expected)
+    if stack == short_env.observation_shape[-1]:
+        np.testing.assert_array_equal(short_env.task.push_frame(obs, frame, fresh[:, None, None, None]), expected)
