@@ -2,18 +2,19 @@
 
 JAX's persistent compile cache (`mjx_peg.compile_cache`) keeps compiled programs, keyed by the
 lowered program, so every process still traces its programs first: Python running the env,
-MJX's kinematics and the learner, seconds of the start of a run (5 to 7 s of a GPU preset's,
-12 s of the `cpu` preset's on a 2-core CPU). A `ProgramStore` keeps each traced program as
+MJX's kinematics and the learner, seconds of the start of a run (5 to 10 s of a GPU preset's
+on the hosts measured, 10 to 17 s of the `cpu` preset's on a 2-core CPU). A `ProgramStore` keeps each traced program as
 `jax.export` serialized StableHLO. A later run with the same code, config and devices loads it
 instead of tracing, lowers it in a fraction of a second and finds its compiled form in the
 compile cache.
 
 A program is stored under a key that covers everything its trace depends on: the program's
 name, the training config, the bytes of the `mjx_peg` and `train` packages (code and scene
-assets), the versions of JAX, MuJoCo, Flax, optax, chex and numpy, the backend, device kind and
-count, and `XLA_FLAGS`. Change any of them and the run traces again. Programs are exported
-flat (a list of arrays in, a list out) with their pytree structures pickled beside them.
-An entry that cannot be read is traced again and replaced, with a warning.
+assets), the versions of JAX (with jaxlib and its CUDA plugin), MuJoCo, Flax, optax, chex and
+numpy, the backend, device kind and count, and `XLA_FLAGS`. Change any of them and the run
+traces again. Programs are exported flat (a list of arrays in, a list out) with their pytree
+structures pickled beside them. An entry that cannot be read is traced again and replaced,
+with a warning.
 """
 
 from __future__ import annotations
@@ -73,11 +74,13 @@ class StoredProgram:
         return jax.jit(self.exported.call, donate_argnums=donated).lower(*self.exported.in_avals)
 
     def serialize(self) -> bytes:
+        """The bytes `deserialize` reads: the pickled pytree structures, then the export."""
         trees = pickle.dumps((self.in_tree, self.out_tree))
         return len(trees).to_bytes(8, "little") + trees + bytes(self.exported.serialize())
 
     @classmethod
     def deserialize(cls, blob: bytes) -> StoredProgram:
+        """The program `serialize` wrote."""
         size = int.from_bytes(blob[:8], "little")
         in_tree, out_tree = pickle.loads(blob[8 : 8 + size])
         return cls(export.deserialize(bytearray(blob[8 + size :])), in_tree, out_tree)
