@@ -1,7 +1,7 @@
 """Render alone, `jax.vmap(PatchKernel(...).frame)` at N envs, for several Triton warp counts,
 against the pure-JAX renderer in patches on the same poses (median ms of timed calls).
 
-    python3 docs/runs/2026-12-24-kernel-warps.py N [N ...]
+    python3 docs/runs/2026-12-23-kernel-warps.py N [N ...]
 """
 
 import json
