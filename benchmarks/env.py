@@ -193,34 +193,6 @@ def ray_agreement(env: PegTransferEnv, data: mjx.Data) -> dict:
 # --------------------------------------------------------------------------------------
 # Timing
 # --------------------------------------------------------------------------------------
-def initial_states(env: PegTransferEnv, rng: jax.Array, num_envs: int, shapes: State | None = None) -> State:
-    """A batch of finished episodes: the first step resets each env from its own key.
-
-    This relies on the env's next-step auto-reset and saves compiling `batch_reset` (which
-    costs as much as the step on CPU); the stepped and reset branches are both computed on
-    every step, so the timing does not depend on it. `shapes` is `jax.eval_shape(env.reset,
-    key)`, traced here when not given.
-    """
-    if shapes is None:
-        shapes = jax.eval_shape(env.reset, jax.random.key(0))
-
-    def zeros(leaf):
-        if jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):
-            return None
-        return jnp.zeros((num_envs, *leaf.shape), leaf.dtype)
-
-    def batch(tree):
-        return jax.tree.map(lambda x: jnp.broadcast_to(x, (num_envs, *x.shape)), tree)
-
-    data = None if shapes.data is None else batch(env.base_data)
-    return jax.tree.map(zeros, shapes).replace(
-        qpos=batch(env.base_data.qpos),
-        data=data,
-        truncated=jnp.ones(num_envs, bool),
-        rng=jax.random.split(rng, num_envs),
-    )
-
-
 @dataclasses.dataclass
 class _Run:
     """One renderer at one batch size, compiled: its step, its states and its timings so far."""
@@ -234,12 +206,12 @@ class _Run:
     call_s: list[float] = dataclasses.field(default_factory=list)
 
 
-def compile_env_step(
-    env: PegTransferEnv, num_envs: int, steps: int, seed: int = 0, shapes: State | None = None
-) -> _Run:
-    """Compiles the batched step (timed on its own) and calls it once: every env resets."""
+def compile_env_step(env: PegTransferEnv, num_envs: int, steps: int, seed: int = 0) -> _Run:
+    """Compiles the batched step (timed on its own) and calls it once on finished episodes
+    (`batch_finished`): every env resets, and no reset is compiled. The stepped and reset
+    branches are both computed on every step, so the timing does not depend on it."""
     key_states, key_actions = jax.random.split(jax.random.key(seed))
-    states = initial_states(env, key_states, num_envs, shapes)
+    states = env.batch_finished(key_states, num_envs)
     actions = jax.random.randint(key_actions, (steps, num_envs), 0, env.num_actions, jnp.int32)
     actions = [actions[k] for k in range(steps)]
     donate = () if jax.default_backend() == "cpu" else (0,)  # CPU ignores donation, with a warning
@@ -338,7 +310,6 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         BASELINE: mjx_ray_env,
     }
     variants = {name: builders[name](env) for name in RENDERERS if name in args.renderers}
-    shapes = jax.eval_shape(env.reset, jax.random.key(0))  # one State, traced once
     rc = config.render
     report = {
         "benchmark": "env",
@@ -382,7 +353,7 @@ def run_env_bench(args: EnvBenchArgs, config: EnvConfig = EnvConfig(), log=print
         for name, variant in variants.items():
             log(f"  {name:<9} N={n:<6} compiling ...", end="", flush=True)
             try:
-                runs[name] = compile_env_step(variant, n, steps, shapes=shapes)
+                runs[name] = compile_env_step(variant, n, steps)
             except Exception as error:  # e.g. out of device memory: record it, go on
                 message = f"{type(error).__name__}: {error}"[:500]
                 report["results"].append({"renderer": name, "num_envs": n, "steps": steps, "error": message})

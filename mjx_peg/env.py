@@ -119,6 +119,9 @@ class PegTransferEnv:
         self.task = PegTask.from_model(self.mj_model, config)
         """The MDP's pure functions and static arrays, shared with the MuJoCo (C) env and the runtime."""
         self._base_data = mjx.make_data(self.mjx_model, impl="jax", device=device)
+        # One trace of MJX's kinematics serves the step, the reset and the learner's
+        # auxiliary targets (a copy from `with_observation_renderer` shares it too).
+        self._jitted_poses = jax.jit(self._poses)
         self.observation_renderer = self.renderer
         if not config.contacts:
             # Nothing moves but the tool at its fixed height: the tool's and the ring's
@@ -159,7 +162,7 @@ class PegTransferEnv:
         instrument's own data, or the kinematic instrument's `qpos` through `mjx.kinematics`."""
         if state.data is not None:
             return state.data
-        poses = self._poses
+        poses = self._jitted_poses
         for _ in range(jnp.ndim(state.qpos) - 1):
             poses = jax.vmap(poses)
         return poses(state.qpos)
@@ -256,10 +259,9 @@ class PegTransferEnv:
     def _fresh(self, rng):
         """Physics and metrics of a new episode, before rendering."""
         qpos, setpoint, position = self.sample_start(rng)
-        data = self._base_data.replace(qpos=qpos, ctrl=self.task.ctrl_for(setpoint))
         # Poses only: `mjx.step` runs the whole forward pass from qpos and qvel (zero here)
         # before it integrates, so the rest of `forward` would change nothing that follows.
-        data = mjx.kinematics(self.mjx_model, data)
+        data = self._jitted_poses(qpos).replace(ctrl=self.task.ctrl_for(setpoint))
         return data, setpoint, position
 
     @property
@@ -292,6 +294,29 @@ class PegTransferEnv:
             rng=rng,
         )
 
+    def finished(self, rng: jax.Array) -> State:
+        """A state whose episode has ended, with `rng` as its next start's key: the next `step`
+        returns `reset(rng)`'s state, whatever the action (the same computation; two programs
+        may round a float's last bit apart). Nothing is drawn or rendered here (its frames are
+        black, its measures 0), so a program that starts from it needs no reset of its own:
+        its first step resets (pure)."""
+        zero, false = jnp.zeros((), jnp.float32), jnp.zeros((), bool)
+        return State(  # the fields and dtypes of `reset`'s state, without tracing it
+            qpos=self._base_data.qpos,
+            data=None if self._kinematic else self._base_data,
+            obs=jnp.zeros(self.observation_shape, jnp.uint8),
+            setpoint=jnp.zeros(3, jnp.float32),
+            distance_mm=zero,
+            angle_error_deg=zero,
+            grasp_side=jnp.zeros((), jnp.int32),
+            reward=zero,
+            terminated=false,
+            truncated=jnp.ones((), bool),
+            step_count=jnp.zeros((), jnp.int32),
+            position=jnp.zeros((), jnp.int32),
+            rng=rng,
+        )
+
     def next_setpoint(self, setpoint, action):
         """The setpoint (x, y, roll) after one action index, clamped to the workspace and roll range."""
         return self.task.next_setpoint(setpoint, action)
@@ -317,7 +342,7 @@ class PegTransferEnv:
         stepped_qpos = state.qpos.at[self.task.geometry.tool_qpos].set(self.task.tool_qpos(stepped_setpoint))
         fresh_qpos, fresh_setpoint, fresh_position = self.sample_start(start)
         qpos = jnp.where(reset, fresh_qpos, stepped_qpos)
-        return self._poses(qpos), jnp.where(reset, fresh_setpoint, stepped_setpoint), fresh_position
+        return self._jitted_poses(qpos), jnp.where(reset, fresh_setpoint, stepped_setpoint), fresh_position
 
     def step(self, state: State, action) -> State:
         """One action (an index into the action table); resets a finished episode instead (pure)."""
@@ -363,6 +388,11 @@ class PegTransferEnv:
     def batch_reset(self, rng: jax.Array, num_envs: int) -> State:
         """Resets `num_envs` independent environments; fields gain a leading env axis."""
         return jax.vmap(self.reset)(jax.random.split(rng, num_envs))
+
+    def batch_finished(self, rng: jax.Array, num_envs: int) -> State:
+        """`num_envs` finished episodes (`finished`): their next `batch_step` returns
+        `batch_reset(rng, num_envs)`."""
+        return jax.vmap(self.finished)(jax.random.split(rng, num_envs))
 
     def batch_step(self, states: State, actions) -> State:
         """Steps a batch of environments with one action index each (pure, like `step`)."""

@@ -469,6 +469,20 @@ def test_next_step_auto_reset(env, jit_step, goal):
     assert abs(ring_yaw(env, second) - ring_yaw(env, fresh)) > 1e-3
 
 
+def test_a_finished_state_steps_to_the_reset_of_its_key(env, jit_reset, jit_step):
+    """`finished(key)` draws and renders nothing; its next step is `reset(key)`, whatever the
+    action (the servo instrument: its whole mjx.Data too; two programs may round a pose's
+    last bit apart)."""
+    key = jax.random.key(21)
+    finished = jax.jit(env.finished)(key)  # jitted, as the programs that start from it make it
+    assert bool(finished.done) and not np.asarray(finished.obs).any()
+    shapes = jax.eval_shape(env.reset, key)
+    assert jax.tree.structure(finished) == jax.tree.structure(shapes)
+    assert jax.tree.map(jax.typeof, finished) == jax.tree.map(jax.typeof, shapes)  # dtypes, weak types
+    for action in (0, 26):
+        assert_states_equal(jit_step(finished, act(action)), jit_reset(key), exact=False)
+
+
 # ----------------------------------------------------------------------------------------
 # Batches and measurements
 # ----------------------------------------------------------------------------------------
@@ -599,9 +613,12 @@ def test_kinematic_step_resets_only_the_done_envs(kinematic_env):
     (`sample_start`) and the others move on from their qpos: the ring stays where it was."""
     env = kinematic_env
     states = jax.jit(env.batch_reset, static_argnums=1)(jax.random.key(8), 4)
+    batch_step = jax.jit(env.batch_step)
+    # A batch of finished episodes steps to the batch reset of their key.
+    assert_states_equal(batch_step(env.batch_finished(jax.random.key(8), 4), jnp.full(4, 5, jnp.int32)), states)
     done = np.array([True, False, True, False])
     states = states.replace(truncated=jnp.asarray(done))
-    stepped = jax.jit(env.batch_step)(states, jnp.full(4, 13, jnp.int32))
+    stepped = batch_step(states, jnp.full(4, 13, jnp.int32))
     ring = env.task.geometry.ring_qpos
     for k in range(4):
         if done[k]:

@@ -174,7 +174,7 @@ def test_epsilon_schedule(tiny_config, tiny_trainer, tiny_history):
     np.testing.assert_allclose([float(log.epsilon) for log in logs], [0.525, 0.05, 0.05], rtol=1e-6)
 
 
-def test_rollout_fills_the_replay_with_the_env_frames(tiny_config, tiny_history):
+def test_rollout_fills_the_replay_with_the_env_frames(tiny_config, tiny_trainer, tiny_history):
     """What the rollout stores agrees with the env's own frame stacks, resets and rewards."""
     states, logs = tiny_history["states"], tiny_history["logs"]
     k = tiny_config.env.render.frame_stack
@@ -184,13 +184,15 @@ def test_rollout_fills_the_replay_with_the_env_frames(tiny_config, tiny_history)
     assert items.frame.dtype == np.uint8
     finished = np.concatenate([log.finished for log in logs])  # (steps, envs): the state after step t is done
     # Slot t holds the state at time t: a reset step exactly when the state before it was done.
+    # `init`'s episodes are finished ones, so the first step resets every env to its key's start.
     np.testing.assert_array_equal(items.is_reset[1:steps], finished[:-1])
-    assert not items.is_reset[0].any() and items.is_reset[steps:].all()
-    np.testing.assert_array_equal(items.step_count[0], 0)
+    assert items.is_reset[0].all() and items.is_reset[steps:].all()
+    np.testing.assert_array_equal(items.step_count[:2], 0)
     np.testing.assert_array_equal(
         items.step_count[1:steps], np.where(items.is_reset[: steps - 1], 0, items.step_count[: steps - 1] + 1)
     )
-    np.testing.assert_array_equal(items.frame[0], states[0].env_state.obs[..., -1])
+    first = jax.jit(jax.vmap(tiny_trainer.env.reset))(states[0].env_state.rng)
+    np.testing.assert_array_equal(items.frame[1], first.obs[..., -1])
     np.testing.assert_array_equal(items.terminated[:steps], np.concatenate([log.success for log in logs]))
     # Envs whose episode ran through all the steps: the current stack holds the last k - 1 stored
     # frames (and one not stored yet), and the stored ("progress") rewards telescope to the
@@ -200,13 +202,13 @@ def test_rollout_fills_the_replay_with_the_env_frames(tiny_config, tiny_history)
     stored = np.moveaxis(items.frame[steps - k + 1 : steps], 0, -1)  # (envs, H, W, k - 1)
     np.testing.assert_array_equal(stored[whole], final.env_state.obs[whole][..., :-1])
     assert tiny_config.reward_transform == "progress"
-    start, now = states[0].env_state, final.env_state
+    start, now = first, final.env_state
 
     def potential(state):
         return -(state.distance_mm + tiny_config.angle_weight * state.angle_error_deg)
 
     telescoped = tiny_config.reward_scale * (potential(now) - potential(start))
-    np.testing.assert_allclose(items.reward[:steps, whole].sum(axis=0), telescoped[whole], rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(items.reward[1:steps, whole].sum(axis=0), telescoped[whole], rtol=1e-4, atol=1e-3)
 
 
 # ------------------------------------------------------------------------------------

@@ -66,21 +66,25 @@ def run_episodes(
     network; `params` and `epsilon` unused). With a `mesh` whose size divides `num_episodes`,
     the episodes are split over its devices.
     """
-    states = env.batch_reset(rng, num_episodes)
+    # The episodes start as finished ones whose first step resets them to `batch_reset(rng,
+    # num_episodes)`'s states: the program steps the env and never resets it on its own.
+    states = env.batch_finished(rng, num_episodes)
     if mesh is not None and num_episodes % mesh.size == 0:
         states = jax.lax.with_sharding_constraint(states, jax.tree.map(lambda _: split_along(mesh, 0), states))
-    start_position = states.position
     zeros = jnp.zeros(num_episodes)
     outcome = _Outcome(jnp.zeros(num_episodes, bool), zeros, zeros, zeros, zeros, jnp.zeros(num_episodes, bool))
     action_keys = jax.random.split(jax.random.fold_in(rng, 1), env.config.max_steps)
+    starting = jnp.arange(env.config.max_steps + 1) == 0  # the first step only resets
+    action_keys = jnp.concatenate([action_keys[:1], action_keys])  # its actions are ignored
     # The last LOOP_WINDOW setpoints of each episode: a greedy policy that comes back to a
     # setpoint it held a few steps before is going round in a loop.
-    recent = jnp.repeat(states.setpoint[:, None, :], LOOP_WINDOW, axis=1)
+    recent = jnp.zeros((num_episodes, LOOP_WINDOW, 3), states.setpoint.dtype)
     if values is None:
         epsilon = 1.0
 
-    def body(carry, key):
-        states, finished, episode_return, outcome, recent = carry
+    def body(carry, inputs):
+        key, start = inputs
+        states, finished, episode_return, outcome, recent, start_position = carry
         scores = jnp.zeros((num_episodes, env.num_actions)) if values is None else values(params, states.obs)
         actions = epsilon_greedy(scores, jax.random.split(key), epsilon)
         nxt = jax.vmap(env.step)(states, actions)
@@ -98,10 +102,12 @@ def run_episodes(
         outcome = jax.tree.map(lambda new, old: jnp.where(newly, new, old), ended, outcome)
         shifted = jnp.concatenate([recent[:, 1:], nxt.setpoint[:, None, :]], axis=1)
         recent = jnp.where((finished | nxt.done)[:, None, None], recent, shifted)
-        return (nxt, finished | nxt.done, episode_return, outcome, recent), None
+        recent = jnp.where(start, jnp.repeat(nxt.setpoint[:, None, :], LOOP_WINDOW, axis=1), recent)
+        start_position = jnp.where(start, nxt.position, start_position)
+        return (nxt, finished | nxt.done, episode_return, outcome, recent, start_position), None
 
-    carry = (states, jnp.zeros(num_episodes, bool), zeros, outcome, recent)
-    (_, _, _, outcome, _), _ = jax.lax.scan(body, carry, action_keys)
+    carry = (states, jnp.zeros(num_episodes, bool), zeros, outcome, recent, states.position)
+    (_, _, _, outcome, _, start_position), _ = jax.lax.scan(body, carry, (action_keys, starting))
     return EvalResult(position=start_position, **outcome._asdict())
 
 

@@ -214,7 +214,8 @@ class Trainer:
     def _init(self, rng):
         cfg = self.config
         rng, k_learner, k_env = jax.random.split(rng, 3)
-        env_state = self.env.batch_reset(k_env, cfg.num_envs)
+        # Finished episodes: the first env step resets them, so this program has no reset.
+        env_state = self.env.batch_finished(k_env, cfg.num_envs)
         return TrainState(
             learner=self.algorithm.init(k_learner),
             env_state=env_state,
@@ -226,7 +227,8 @@ class Trainer:
         )
 
     def init(self, seed: int | None = None) -> TrainState:
-        """The initial training state, placed on the devices."""
+        """The initial training state, placed on the devices. Its envs' episodes are finished
+        (`PegTransferEnv.finished`): the first env step of the first epoch starts each."""
         rng = jax.random.PRNGKey(self.config.seed if seed is None else seed)
         if self._init_compiled is None:
             jitted = self._jit_init(jax.eval_shape(self._init, rng))
@@ -259,8 +261,9 @@ class Trainer:
         Tracing is sequential (Python); each program's XLA compilation starts in a thread as soon
         as it is traced, so it overlaps the tracing of the next. The env's half ("collect") takes
         longest of the three that training needs and goes first of them. On a GPU the evaluation
-        goes before them all: it compiles longest (it resets and steps the env, two renderers),
-        and training reaches its first evaluations within seconds, so they wait for its program.
+        goes before them all: it compiles longest (the env and the network in one loop, with
+        a greedy policy's bookkeeping), and training reaches its first evaluations within
+        seconds, so they wait for its program.
         On a CPU it goes last: its first evaluation is minutes away, and the compilations share
         the CPU's few cores with each other. Returns once `init` and the epoch ("collect", "learn")
         are compiled, with the seconds each compilation took ("lower": tracing): training can
@@ -274,42 +277,51 @@ class Trainer:
         lacks is traced, exported and stored. Elsewhere `store` is not used.
         """
         eval_episodes = eval_episodes or self.config.eval_envs
-        if store is not None and self._can_store:
-            return self._compile_stored(store, eval_episodes, workers)
+        store = store if store is not None and self._can_store else None
         rng = jax.random.PRNGKey(self.config.seed)
         seconds = {"lower": 0.0}
-
-        def compile_one(name, lowered):
-            tick = time.perf_counter()
-            compiled = lowered.compile()
-            seconds[name] = time.perf_counter() - tick
-            return compiled
-
         pool = concurrent.futures.ThreadPoolExecutor(max(1, workers))
         futures = {}
 
-        def lower_and_submit(name, lower):
+        def compile_one(name, lowered, program):
             tick = time.perf_counter()
-            lowered = lower()
+            compiled = lowered.compile()
+            seconds[name] = time.perf_counter() - tick
+            return compiled if program is None else CompiledProgram(program, compiled)
+
+        def submit(name, fn, jitted, args, donate=False):
+            """Lowers `jitted` for `args` (or, through the store, loads or traces `fn`) and
+            compiles it in the pool; returns the stored program (None without a store)."""
+            tick = time.perf_counter()
+            if store is None:
+                lowered, program = jitted().lower(*args), None
+            else:
+                program, _ = store.get_or_trace(name, lambda: StoredProgram.trace(fn, *args))
+                lowered = program.lower(donate)
             seconds["lower"] += time.perf_counter() - tick
-            futures[name] = pool.submit(compile_one, name, lowered)
+            futures[name] = pool.submit(compile_one, name, lowered, program)
+            return program
 
         tick = time.perf_counter()
-        shapes = jax.eval_shape(self._init, rng)
+        if store is None:
+            shapes = jax.eval_shape(self._init, rng)
+        else:  # the stored init's outputs are the state's shapes: a warm start traces nothing
+            shapes = submit("init", self._init, None, (rng,)).out_shapes
         abstract = self.abstract_state(shapes)
         seconds["lower"] += time.perf_counter() - tick
         evaluate_name = f"evaluate-{eval_episodes}"
-        epsilon = jax.ShapeDtypeStruct((), jnp.float32)
         evaluate = self.evaluator.jitted(eval_episodes)
-        lower_evaluate = lambda: evaluate.lower(abstract.learner.params, rng, epsilon)  # noqa: E731
+        evaluate_args = (abstract.learner.params, rng, jax.ShapeDtypeStruct((), jnp.float32))
         evaluation_first = self.mesh.devices.flat[0].platform != "cpu"
         if evaluation_first:
-            lower_and_submit(evaluate_name, lower_evaluate)
-        lower_and_submit("collect", lambda: self._jit_half(self._collect_fn, shapes).lower(abstract))
-        lower_and_submit("init", lambda: self._jit_init(shapes).lower(rng))
-        lower_and_submit("learn", lambda: self._jit_half(self._learn_fn, shapes).lower(abstract))
+            submit(evaluate_name, evaluate, lambda: evaluate, evaluate_args)
+        collect = self._collect_fn
+        submit("collect", collect, lambda: self._jit_half(collect, shapes), (abstract,), donate=True)
+        if "init" not in futures:
+            submit("init", self._init, lambda: self._jit_init(shapes), (rng,))
+        submit("learn", self._learn_fn, lambda: self._jit_half(self._learn_fn, shapes), (abstract,), donate=True)
         if not evaluation_first:
-            lower_and_submit(evaluate_name, lower_evaluate)
+            submit(evaluate_name, evaluate, lambda: evaluate, evaluate_args)
         pool.shutdown(wait=False)
         self._init_compiled = futures["init"].result()
         self._collect = futures["collect"].result()
@@ -323,46 +335,6 @@ class Trainer:
         """Whether `compile` may use a program store: one device, one process, the config's
         own algorithm (whose code the store's key covers)."""
         return self.mesh.size == 1 and jax.process_count() == 1 and self._default_algorithm
-
-    def _compile_stored(self, store: ProgramStore, eval_episodes: int, workers: int) -> dict[str, float]:
-        """`compile` through a program store: `init` first (its output's shapes are the
-        state's), then the others in `compile`'s order."""
-        rng = jax.random.PRNGKey(self.config.seed)
-        seconds = {"lower": 0.0}
-        pool = concurrent.futures.ThreadPoolExecutor(max(1, workers))
-
-        def compile_one(name, program, lowered):
-            tick = time.perf_counter()
-            compiled = CompiledProgram(program, lowered.compile())
-            seconds[name] = time.perf_counter() - tick
-            return compiled
-
-        def submit(name, fn, *args, donate=False):
-            tick = time.perf_counter()
-            program, _ = store.get_or_trace(name, lambda: StoredProgram.trace(fn, *args))
-            lowered = program.lower(donate)
-            seconds["lower"] += time.perf_counter() - tick
-            return program, pool.submit(compile_one, name, program, lowered)
-
-        init, init_future = submit("init", self._init, rng)
-        shapes = init.out_shapes
-        epsilon = jax.ShapeDtypeStruct((), jnp.float32)
-        evaluate_name = f"evaluate-{eval_episodes}"
-        evaluate = self.evaluator.jitted(eval_episodes)
-        evaluation_first = self.mesh.devices.flat[0].platform != "cpu"
-        futures = {}
-        if evaluation_first:
-            _, futures[evaluate_name] = submit(evaluate_name, evaluate, shapes.learner.params, rng, epsilon)
-        _, futures["collect"] = submit("collect", self._collect_fn, shapes, donate=True)
-        _, futures["learn"] = submit("learn", self._learn_fn, shapes, donate=True)
-        if not evaluation_first:
-            _, futures[evaluate_name] = submit(evaluate_name, evaluate, shapes.learner.params, rng, epsilon)
-        pool.shutdown(wait=False)
-        self._init_compiled = init_future.result()
-        self._collect = futures["collect"].result()
-        self._learn_half = futures["learn"].result()
-        self.evaluator.pending[eval_episodes] = futures[evaluate_name]
-        return seconds
 
     def _rollout_step(self, carry: _Rollout, _) -> tuple[_Rollout, RolloutLog]:
         state = carry.env_state
