@@ -28,7 +28,7 @@ from mjx_peg.config import EnvConfig
 from mjx_peg.dimensions import MM, scene_dimensions
 from mjx_peg.patch_kernel import PatchKernel
 from mjx_peg.renderer import Renderer, geom_poses
-from mjx_peg.task import NUM_ACTIONS, PegTask, grasp_offset
+from mjx_peg.task import NUM_ACTIONS, PegTask, grasp_errors, grasp_offset
 
 
 @struct.dataclass
@@ -50,6 +50,12 @@ class State:
     """Angle between the jaws' opening axis and the grasped wall's normal, degrees in [0, 90]."""
     grasp_side: jax.Array
     """Index of the ring wall whose midpoint is closest to the tip (the one d and the angle use)."""
+    grasp_offset_mm: jax.Array
+    """(2,) the tip minus that wall's midpoint, horizontal, mm: its norm is d."""
+    signed_angle_deg: jax.Array
+    """The angle error with its sign, degrees in [-90, 90): which way the jaws must turn."""
+    ring_pose: jax.Array
+    """(3,) the ring's centre x, y (m) and its yaw (rad)."""
     reward: jax.Array
     """Reward of the step that led here (Eq. 1); 0 on an episode's first state."""
     terminated: jax.Array
@@ -208,6 +214,23 @@ class PegTransferEnv:
         """d (mm), the angle error (degrees) and the index of the wall they refer to."""
         return self.task.measure(*self.task.poses(data))
 
+    def state_measures(self, data) -> dict[str, jax.Array]:
+        """The task's measures of one env's poses (an mjx.Data or MjData), as the `State`
+        fields that hold them: d, the angle error and its wall, the offset to the grasp point,
+        the signed angle error and the ring's pose."""
+        inputs = self.task.grasp_inputs(*self.task.poses(data))
+        d, angle, side = grasp_errors(*inputs)
+        offset, signed, _ = grasp_offset(*inputs)
+        ring_xy, yaw = self.ring_pose(data)
+        return dict(
+            distance_mm=d,
+            angle_error_deg=angle,
+            grasp_side=side.astype(jnp.int32),
+            grasp_offset_mm=offset,
+            signed_angle_deg=signed,
+            ring_pose=jnp.concatenate([ring_xy, yaw[None]]),
+        )
+
     def grasp_offset(self, data) -> tuple[jax.Array, jax.Array]:
         """Tip minus grasp point (mm, (2,)) and the signed angle error (degrees, in [-90, 90))
         of one mjx.Data or MjData (`mjx_peg.task.grasp_offset`)."""
@@ -275,7 +298,6 @@ class PegTransferEnv:
     def _unbatched_reset(self, rng: jax.Array) -> State:
         rng, start = jax.random.split(rng)
         data, setpoint, position = self._fresh(start)
-        d, angle, side = self.measure_grasp(data)
         frame = self.render(data)
         false = jnp.zeros((), bool)
         return State(
@@ -283,9 +305,7 @@ class PegTransferEnv:
             data=None if self._kinematic else data,
             obs=self.task.first_stack(frame),
             setpoint=setpoint,
-            distance_mm=d,
-            angle_error_deg=angle,
-            grasp_side=side.astype(jnp.int32),
+            **self.state_measures(data),
             reward=jnp.zeros(()),
             terminated=false,
             truncated=false,
@@ -309,6 +329,9 @@ class PegTransferEnv:
             distance_mm=zero,
             angle_error_deg=zero,
             grasp_side=jnp.zeros((), jnp.int32),
+            grasp_offset_mm=jnp.zeros(2, jnp.float32),
+            signed_angle_deg=zero,
+            ring_pose=jnp.zeros(3, jnp.float32),
             reward=zero,
             terminated=false,
             truncated=jnp.ones((), bool),
@@ -354,7 +377,8 @@ class PegTransferEnv:
         reset = state.done
         advance = self._kinematic_advance if self._kinematic else self._servo_advance
         data, setpoint, fresh_position = advance(state, action, reset, start)
-        d, angle, side = self.measure_grasp(data)
+        measures = self.state_measures(data)
+        d, angle = measures["distance_mm"], measures["angle_error_deg"]
         reward = self.task.reward(state.distance_mm, d, state.angle_error_deg, angle)
         step_count = jnp.where(reset, 0, state.step_count + 1)
         success = self.task.success(d, angle)
@@ -366,9 +390,7 @@ class PegTransferEnv:
             data=None if self._kinematic else data,
             obs=self.task.push_frame(state.obs, frame, reset),
             setpoint=setpoint,
-            distance_mm=d,
-            angle_error_deg=angle,
-            grasp_side=side.astype(jnp.int32),
+            **measures,
             reward=jnp.where(reset, 0.0, reward),
             terminated=terminated,
             truncated=truncated,

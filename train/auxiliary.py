@@ -18,23 +18,20 @@ AUX_SIZE = 12
 """Number of auxiliary targets per observation."""
 
 
-def auxiliary_targets(env, state) -> jax.Array:
-    """(..., AUX_SIZE) float32 targets of env states (`mjx_peg.env.State`, batched or not).
+def auxiliary_targets(state) -> jax.Array:
+    """(..., AUX_SIZE) float32 targets of env states (`mjx_peg.env.State`, batched or not),
+    from the measures the env keeps in them (no poses computed here).
 
     In order: the tip's offset from the ring's centre (2), the jaws' roll (cos and sin of twice
     it) and the ring's yaw (of three times it), d and the angle error, and what the policy must
     do about them: the tip's offset from the grasp point (2) and the signed angle error (cos and
     sin of twice it: the sine's sign says which way to turn).
     """
-    data = env.physics(state)
-    ring_xy, yaw = env.ring_pose(data)
+    ring_xy, yaw = state.ring_pose[..., :2], state.ring_pose[..., 2]
     tip_xy, roll = state.setpoint[..., :2], state.setpoint[..., 2]
     offset = (tip_xy - ring_xy) / 0.03  # metres; about [-2, 2] over the workspace
-    grasp_offset = env.grasp_offset
-    for _ in range(state.distance_mm.ndim):  # one env's data at a time, whatever the batch axes
-        grasp_offset = jax.vmap(grasp_offset)
-    to_grasp_mm, signed_deg = grasp_offset(data)
-    signed = jnp.radians(signed_deg)
+    to_grasp_mm = state.grasp_offset_mm
+    signed = jnp.radians(state.signed_angle_deg)
     return jnp.concatenate(
         [
             offset,

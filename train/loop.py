@@ -362,7 +362,7 @@ class Trainer:
             reward=reward,
             terminated=next_state.terminated,
             is_reset=state.done,
-            aux=auxiliary_targets(self.env, state) if self.aux_size else jnp.zeros((num_envs, 0), jnp.float32),
+            aux=auxiliary_targets(state) if self.aux_size else jnp.zeros((num_envs, 0), jnp.float32),
         )
         replay = self.replay.add(carry.replay, item)
         episode_return = jnp.where(state.done, 0.0, carry.episode_return) + next_state.reward
