@@ -125,8 +125,8 @@ class PegTransferEnv:
         self.task = PegTask.from_model(self.mj_model, config)
         """The MDP's pure functions and static arrays, shared with the MuJoCo (C) env and the runtime."""
         self._base_data = mjx.make_data(self.mjx_model, impl="jax", device=device)
-        # One trace of MJX's kinematics serves the step, the reset and the learner's
-        # auxiliary targets (a copy from `with_observation_renderer` shares it too).
+        # One trace of MJX's kinematics serves the step, the reset and `physics` (a copy from
+        # `with_observation_renderer` shares it too).
         self._jitted_poses = jax.jit(self._poses)
         self.observation_renderer = self.renderer
         if not config.contacts:
