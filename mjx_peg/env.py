@@ -207,12 +207,8 @@ class PegTransferEnv:
     # ----------------------------------------------------------------------------------
     def measure(self, data) -> tuple[jax.Array, jax.Array]:
         """d (mm) and the angle error (degrees) of an mjx.Data or a mujoco.MjData."""
-        d, angle, _ = self.measure_grasp(data)
+        d, angle, _ = self.task.measure(*self.task.poses(data))
         return d, angle
-
-    def measure_grasp(self, data) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """d (mm), the angle error (degrees) and the index of the wall they refer to."""
-        return self.task.measure(*self.task.poses(data))
 
     def state_measures(self, data) -> dict[str, jax.Array]:
         """The task's measures of one env's poses (an mjx.Data or MjData), as the `State`
@@ -230,12 +226,6 @@ class PegTransferEnv:
             signed_angle_deg=signed,
             ring_pose=jnp.concatenate([ring_xy, yaw[None]]),
         )
-
-    def grasp_offset(self, data) -> tuple[jax.Array, jax.Array]:
-        """Tip minus grasp point (mm, (2,)) and the signed angle error (degrees, in [-90, 90))
-        of one mjx.Data or MjData (`mjx_peg.task.grasp_offset`)."""
-        offset, signed, _ = grasp_offset(*self.task.grasp_inputs(*self.task.poses(data)))
-        return offset, signed
 
     def ring_pose(self, data) -> tuple[jax.Array, jax.Array]:
         """The ring's centre (x, y) in metres and its yaw in radians, of an mjx.Data or MjData
