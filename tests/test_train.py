@@ -435,6 +435,40 @@ def test_resumed_run_reproduces_the_uninterrupted_run(tiny_config, tiny_trainer,
     assert second.final_eval == result_a.final_eval
 
 
+def test_the_run_sends_the_next_epoch_before_reading_a_log_and_trains_as_a_plain_loop(
+    tiny_config, tiny_trainer, tiny_history, tiny_run, tmp_path, monkeypatch
+):
+    """Between evaluations and checkpoints the loop keeps an epoch in flight while it reads the
+    one before; the run's state and episodes are those of `trainer.epoch` in a plain loop."""
+    events = []
+
+    class RecordingTrainer(Trainer):
+        def epoch(self, ts):
+            events.append(("send", int(ts.epoch) + 1))
+            return super().epoch(ts)
+
+        def to_host(self, tree):
+            if hasattr(tree, "finished"):  # an epoch's log
+                events.append(("read", None))
+            return Trainer.to_host(tree)
+
+    monkeypatch.setattr("train.run.Trainer", RecordingTrainer)
+    sparse = dataclasses.replace(tiny_config, eval_every=4, checkpoint_every=4)
+    run_dir = tmp_path / "ahead"
+    result = run_training(sparse, run_dir, progress=False, stop_after_epochs=3)
+    assert result.epochs == 3
+    sends = [epoch for kind, epoch in events if kind == "send"]
+    assert sends == [1, 2, 3]
+    # Epochs 1 and 2 are read with the next one sent; epoch 3, the last, is read alone.
+    kinds = [kind for kind, _ in events]
+    assert kinds == ["send", "send", "read", "send", "read", "read"], events
+    checkpoints = RunCheckpoints(run_dir, sparse.keep_checkpoints)
+    restored = jax.device_get(checkpoints.restore(3, tiny_trainer.abstract_state(tiny_history["states"][0])))
+    checkpoints.close()
+    assert tree_equal(restored, tiny_history["states"][3])
+    assert read_episodes(run_dir) == [row for row in read_episodes(tiny_run[0]) if row[1] in ("epoch", "1", "2", "3")]
+
+
 def test_resume_needs_a_run(tiny_config, tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         run_training(tiny_config, tmp_path / "empty", resume=True, progress=False)

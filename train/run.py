@@ -288,24 +288,47 @@ class _StopOnInterrupt:
             signal.signal(signal.SIGINT, self._previous)
 
 
+@dataclasses.dataclass
+class _Flight:
+    """An epoch sent to the devices whose log the host has not read yet."""
+
+    state: object
+    log: object
+    first_env_step: int
+    sent: float  # time.perf_counter() when it was sent
+
+    @classmethod
+    def send(cls, trainer, state) -> _Flight:
+        first_env_step = int(state.env_steps)
+        sent = time.perf_counter()
+        state, log = trainer.epoch(state)  # donates `state`
+        return cls(state, log, first_env_step, sent)
+
+
 def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations, bar, task, stop) -> int:
     """The epoch loop, from `at["state"]` to `last_epoch`; returns the last epoch (an early stop's).
 
-    `at` holds the last finished epoch's state and number at every moment, so that an
-    interrupt leaves them for `_interrupted`; a Ctrl+C (`stop.requested`) ends the loop after
-    the epoch in flight, as a KeyboardInterrupt.
+    The next epoch goes to the devices before the host reads an epoch's log, so they never wait
+    for the host's bookkeeping (the log, the progress bar), except after the epochs whose state
+    the host needs (evaluations, checkpoints, the last epoch) and while an evaluation waits for
+    its program. `at` holds the last finished epoch's state and number at every moment, so that
+    an interrupt leaves them for `_interrupted`; a Ctrl+C (`stop.requested`) ends the loop after
+    the epochs in flight, as a KeyboardInterrupt.
     """
     recent_success: list[int] = []
+    flight, finished_at = None, 0.0
     while at["epoch"] < last_epoch:
-        if stop.requested:
-            raise KeyboardInterrupt
-        tick = time.perf_counter()
-        state = at["state"]
-        first_env_step = int(state.env_steps)
-        state, epoch_log = trainer.epoch(state)
-        epoch_log = trainer.to_host(epoch_log)
-        epoch = int(state.epoch)
-        at.update(state=state, epoch=epoch)
+        if flight is None:
+            if stop.requested:
+                raise KeyboardInterrupt
+            flight = _Flight.send(trainer, at["state"])
+        epoch = at["epoch"] + 1
+        needs_state = epoch % config.eval_every == 0 or epoch % config.checkpoint_every == 0 or epoch >= last_epoch
+        ahead = not (needs_state or stop.requested or evaluations.waiting)
+        following = _Flight.send(trainer, flight.state) if ahead else None  # donates this epoch's state
+        epoch_log = trainer.to_host(flight.log)
+        state = flight.state
+        at.update(state=state, epoch=epoch)  # donated if `following` was sent: a second Ctrl+C then saves nothing
         loss = float(epoch_log.metrics.loss)
         if bool(epoch_log.learning) and not math.isfinite(loss):
             evaluations.run_ready(block=True)  # those that waited hold good params: export them
@@ -313,9 +336,10 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
                 f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
                 f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
             )
-        rows = log.episodes(epoch, first_env_step, config.num_envs, epoch_log)
+        rows = log.episodes(epoch, flight.first_env_step, config.num_envs, epoch_log)
         recent_success = (recent_success + [row.success for row in rows])[-200:]
-        rate = config.steps_per_epoch / (time.perf_counter() - tick)
+        now = time.perf_counter()
+        rate = config.steps_per_epoch / (now - max(flight.sent, finished_at))
         evaluations.run_ready()  # those that waited for their program, once it is compiled
         if epoch % config.eval_every == 0 or epoch == last_epoch:
             train_success = float(np.mean(recent_success)) if len(recent_success) >= MIN_TRAIN_EPISODES else None
@@ -325,9 +349,10 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
             # Every evaluation due up to this epoch is recorded before the checkpoint that a
             # resume would start after: a kill between the two cannot lose one.
             evaluations.run_ready(block=True)
-        if evaluations.reached_target:
+        if evaluations.reached_target:  # only after an evaluation, so never with an epoch in flight
             last_epoch = epoch  # stop here
         if checkpoint_due or epoch == last_epoch:
             checkpoints.save(epoch, state)
         bar.update(task, completed=epoch, rate=rate)
+        flight, finished_at = following, time.perf_counter()
     return last_epoch

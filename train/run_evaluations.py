@@ -77,6 +77,11 @@ class RunEvaluations:
         """Evaluations that waited for the program while training went on."""
         self._waiting: list[_Due] = []
 
+    @property
+    def waiting(self) -> bool:
+        """Evaluations are due that wait for their program (`run_ready` runs them once it is compiled)."""
+        return bool(self._waiting)
+
     def due(
         self, state, loss: float, epsilon: float, rate: float, last_epoch: int, train_success: float | None = None
     ) -> None:
