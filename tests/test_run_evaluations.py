@@ -7,6 +7,7 @@ import time
 
 import jax
 import numpy as np
+import pytest
 
 from train.checkpoint import load_policy
 from train.logs import RunLog, eval_summary
@@ -37,6 +38,7 @@ def test_an_evaluation_due_while_compiling_runs_later_on_its_own_params(tiny_con
         assert len(lines) == 1
         # At the run's last epoch an evaluation never waits.
         evaluations.due(state, loss=0.4, epsilon=0.2, rate=100.0, last_epoch=3)
+        evaluations.wait_for_exports()  # the policy folders are written in a thread
     finally:
         trainer.evaluator.pending.pop(n, None)
         log.close()
@@ -62,3 +64,20 @@ def test_an_evaluation_due_while_compiling_runs_later_on_its_own_params(tiny_con
     if best.metadata["epoch"] == 2:
         for a, b in zip(jax.tree.leaves(best.params), jax.tree.leaves(params_at_2), strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+def test_a_policy_folder_that_cannot_be_written_raises_when_the_run_waits_for_it(tiny_trainer, tmp_path):
+    """The exports run in a thread; their error reaches the run at the next evaluation or when
+    it waits for them, and names the folder."""
+    state = tiny_trainer.init()
+    (tmp_path / "occupied").write_text("a file where the run folder should be")
+    run_dir = tmp_path / "occupied" / "run"
+    log = RunLog(tmp_path)
+    try:
+        evaluations = RunEvaluations(tiny_trainer, run_dir, log, time.perf_counter(), lambda *a: None)
+        evaluations.due(state, loss=0.5, epsilon=0.1, rate=1.0, last_epoch=1)
+        with pytest.raises(OSError, match="occupied"):
+            evaluations.wait_for_exports()
+        evaluations.wait_for_exports()  # raised once; nothing is left waiting
+    finally:
+        log.close()

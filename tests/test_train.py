@@ -141,6 +141,7 @@ def test_the_policy_average_follows_the_online_weights_and_is_what_a_run_exports
     try:
         evaluations = RunEvaluations(tiny_trainer, tmp_path, log, 0.0, lambda *a: None)
         evaluations.due(dataclasses.replace(start, learner=learner), loss=0.5, epsilon=0.1, rate=1.0, last_epoch=2)
+        evaluations.wait_for_exports()
     finally:
         log.close()
     assert tree_equal(load_policy(tmp_path / "policy").params, jax.device_get(learner.average_params))

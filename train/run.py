@@ -220,9 +220,11 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
                         trainer, at, last_epoch, config, log, checkpoints, evaluations, bar, task, stop
                     )
             except KeyboardInterrupt:
+                evaluations.wait_for_exports()
                 raise _interrupted(checkpoints, log, at["epoch"], at["state"]) from None
             state, epoch = at["state"], at["epoch"]
             evaluations.run_ready(block=True)
+            evaluations.wait_for_exports()
         if checkpoints.latest_epoch() != epoch:
             checkpoints.save(epoch, state)
         log.close()
@@ -332,6 +334,7 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
         loss = float(epoch_log.metrics.loss)
         if bool(epoch_log.learning) and not math.isfinite(loss):
             evaluations.run_ready(block=True)  # those that waited hold good params: export them
+            evaluations.wait_for_exports()
             raise TrainingError(
                 f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
                 f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
@@ -346,9 +349,11 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
             evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch, train_success)
         checkpoint_due = epoch % config.checkpoint_every == 0 or epoch == last_epoch
         if checkpoint_due:
-            # Every evaluation due up to this epoch is recorded before the checkpoint that a
-            # resume would start after: a kill between the two cannot lose one.
+            # Every evaluation due up to this epoch is recorded, its policy folders written,
+            # before the checkpoint that a resume would start after: a kill between the two
+            # cannot lose one.
             evaluations.run_ready(block=True)
+            evaluations.wait_for_exports()
         if evaluations.reached_target:  # only after an evaluation, so never with an epoch in flight
             last_epoch = epoch  # stop here
         if checkpoint_due or epoch == last_epoch:

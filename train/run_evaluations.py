@@ -4,10 +4,15 @@
 falls due before it is compiled does not stop training: it keeps a copy of the params (the
 next epoch donates them) and runs, with the seed of its own epoch, as soon as the program is
 ready; its record is the same, only later. The run's last evaluation waits for the program.
+
+Each evaluation's policy folders (`policy/`, and `best_policy/` when it is the best so far) are
+written by one thread, in order, while training goes on; `wait_for_exports` blocks until they
+are on disk, and a failed write raises at the next evaluation or there.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import pathlib
@@ -76,6 +81,8 @@ class RunEvaluations:
         self.deferred = 0
         """Evaluations that waited for the program while training went on."""
         self._waiting: list[_Due] = []
+        self._exporter = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy-export")
+        self._exports: list[concurrent.futures.Future] = []
 
     @property
     def waiting(self) -> bool:
@@ -115,6 +122,19 @@ class RunEvaluations:
             for due in waiting:
                 self._evaluate(due)
 
+    def wait_for_exports(self) -> None:
+        """Blocks until every policy folder asked for is written; raises the first write's error."""
+        exports, self._exports = self._exports, []
+        for future in exports:
+            future.result()
+
+    def _export(self, path: pathlib.Path, params, metadata: dict) -> None:
+        self._exports.append(self._exporter.submit(export_policy, path, params, self.config, metadata))
+
+    def _raise_failed_exports(self) -> None:
+        if any(future.done() and future.exception() for future in self._exports):
+            self.wait_for_exports()
+
     def _evaluate(self, due: _Due) -> None:
         cfg = self.config
         result = self.trainer.to_host(self.trainer.evaluate(due.params, seed=cfg.seed + 1_000_003 * due.epoch))
@@ -131,10 +151,12 @@ class RunEvaluations:
         }
         self.log.evaluation(record)
         metadata = {k: record[k] for k in record if k != "per_position"}
-        export_policy(self.run_dir / "policy", due.params, cfg, metadata)
+        self._raise_failed_exports()
+        on_host = jax.device_get(due.params)  # a copy: the next epoch donates the state's params
+        self._export(self.run_dir / "policy", on_host, metadata)
         if summary["success_rate"] > self.best_success:
             self.best_success = summary["success_rate"]
-            export_policy(self.run_dir / BEST_POLICY_DIR, due.params, cfg, metadata)
+            self._export(self.run_dir / BEST_POLICY_DIR, on_host, metadata)
             # A copy: the next epoch donates the state's params.
             self.best_params, self.best_epoch = jax.tree.map(jnp.copy, due.params), due.epoch
         self.reached_target |= summary["success_rate"] >= cfg.stop_at_success
