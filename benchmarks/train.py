@@ -2,7 +2,8 @@
 
 Runs a real training run (a preset, by default "gpu") into a fresh run folder, compilation
 included in the wall-clock, and measures the env-only throughput of the same batch of envs in
-the same process as the baseline for "env-steps/s while learning".
+the same process as the baseline for "env-steps/s while learning". It also reports when the
+first epoch ended and the seconds the evaluations took up to the target.
 """
 
 from __future__ import annotations
@@ -96,6 +97,10 @@ def main(argv: list[str]) -> int:
     if len(evals) >= 2:
         first, last = evals[0], evals[-1]
         steady = (last["env_steps"] - first["env_steps"]) / max(last["due_seconds"] - first["due_seconds"], 1e-9)
+    # An evaluation that ran when it fell due took its `wall_seconds - due_seconds` (the program
+    # on the device, its results to the host); one that waited for its program, longer.
+    until_target = evals[: evals.index(reached) + 1] if reached else evals
+    evaluation_seconds = sum(e["wall_seconds"] - e["due_seconds"] for e in until_target)
     report = {
         "device": f"{device.platform}:{device.device_kind}",
         "preset": command.preset,
@@ -109,6 +114,9 @@ def main(argv: list[str]) -> int:
         "random_success": result.random_success,
         "wall_seconds": wall,
         "compile_seconds": result.compile_seconds,
+        "first_epoch_seconds": result.first_epoch_seconds,
+        "evaluations_to_target": len(until_target),
+        "evaluation_seconds_to_target": evaluation_seconds,
         "deferred_evaluations": result.deferred_evaluations,
         "env_steps": result.env_steps,
         "env_steps_per_s_learning_overall": learning_rate,

@@ -85,6 +85,11 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     assert len(evals) == 1 and report["deferred_evaluations"] in (0, 1)
     assert report["env_steps"] == evals[-1]["env_steps"]
     assert 0 < report["seconds_to_target"] <= report["wall_seconds"]
+    # The first epoch ended before the evaluation after the second; that evaluation took the
+    # seconds between when training reached it and when its results were on the host.
+    assert 0 < report["first_epoch_seconds"] < report["seconds_to_target"]
+    assert report["evaluations_to_target"] == 1
+    assert report["evaluation_seconds_to_target"] == evals[0]["wall_seconds"] - evals[0]["due_seconds"] > 0
     assert 0.0 <= report["random_success"] <= 1.0 and report["env_steps_per_s_env_only"] > 0
     assert {"lower", "init", "collect", "learn"} <= set(report["compile_seconds"])
     assert "seconds_to_target" in capsys.readouterr().out

@@ -67,6 +67,9 @@ class RunResult:
     best_regraded: dict | None = None
     """`best_policy/` evaluated again (`train.logs.eval_summary`), on the random baseline's
     episodes: fresh to it, and an unbiased figure of the policy the run selected."""
+    first_epoch_seconds: float | None = None
+    """Seconds from the start of `run_training` to the end of this session's first epoch (its
+    log read on the host); None if it ran none."""
 
 
 def _has_complete_checkpoint(run_dir: pathlib.Path) -> bool:
@@ -213,7 +216,7 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
                 bar.console.print(line, highlight=False)
 
             evaluations = RunEvaluations(trainer, run_dir, log, started, report)
-            at = {"state": state, "epoch": epoch}
+            at = {"state": state, "epoch": epoch, "first_epoch_done": None}
             try:
                 with _StopOnInterrupt() as stop:
                     last_epoch = _epochs(
@@ -250,6 +253,7 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         deferred_evaluations=evaluations.deferred,
         best_epoch=evaluations.best_epoch,
         best_regraded=best_regraded,
+        first_epoch_seconds=None if at["first_epoch_done"] is None else at["first_epoch_done"] - started,
     )
 
 
@@ -314,7 +318,8 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
     for the host's bookkeeping (the log, the progress bar), except after the epochs whose state
     the host needs (evaluations, checkpoints, the last epoch) and while an evaluation waits for
     its program. `at` holds the last finished epoch's state and number at every moment, so that
-    an interrupt leaves them for `_interrupted`; a Ctrl+C (`stop.requested`) ends the loop after
+    an interrupt leaves them for `_interrupted` (and `at["first_epoch_done"]` the time.perf_counter()
+    when the first epoch's log was read); a Ctrl+C (`stop.requested`) ends the loop after
     the epochs in flight, as a KeyboardInterrupt.
     """
     recent_success: list[int] = []
@@ -339,6 +344,8 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
                 f"loss is {loss} at epoch {epoch}; stopped. The last good checkpoint in "
                 f"{checkpoints.directory} is kept (epoch {checkpoints.latest_epoch()})"
             )
+        if at["first_epoch_done"] is None:
+            at["first_epoch_done"] = time.perf_counter()
         rows = log.episodes(epoch, flight.first_env_step, config.num_envs, epoch_log)
         recent_success = (recent_success + [row.success for row in rows])[-200:]
         now = time.perf_counter()

@@ -22,7 +22,7 @@ if [ "$1" = epochs ]; then
   echo "== profile"
   timeout 130 python3 docs/runs/2026-12-24-epoch-profile.py pallas 5 > $OUT/profile.json 2> /tmp/profile.err
   tail -c 400 /tmp/profile.err; head -c 2500 $OUT/profile.json; echo
-  keep='"seconds_to_target"|"env_steps_to_target"|"wall_seconds"|"lower"|"init"|"learn"|"evaluate-1024"|"collect"|"env_steps_per_s_learning_steady"'
+  keep='"seconds_to_target"|"first_epoch_seconds"|"evaluation_seconds_to_target"|"evaluations_to_target"|"env_steps_to_target"|"wall_seconds"|"lower"|"init"|"learn"|"evaluate-1024"|"collect"|"env_steps_per_s_learning_steady"'
   for label in new old; do
     path=/tmp/proj:/tmp/site; [ $label = old ] && path=/tmp/old-proj:/tmp/site
     (cd /tmp && PYTHONPATH=$path timeout 120 python3 -m mjx_peg.cli bench train --preset gpu-sample-rich --seed 1 \
