@@ -34,8 +34,9 @@ else
   TF_CPP_MIN_LOG_LEVEL=0 TF_CPP_VMODULE=gpu_compiler=1,nvptx_compiler=1 timeout 150 \
     python3 docs/runs/2026-12-23-compile-contention.py pallas collect,learn,init,evaluate > $OUT/timers.json 2> /tmp/timers.err
   cat $OUT/timers.json; wc -l /tmp/timers.err
-  grep -E '[0-9] ?(s|ms|us|min)\b' /tmp/timers.err | cut -c1-240 | head -400 > $OUT/timers.txt
-  wc -l $OUT/timers.txt
+  grep -E "GpuCompiler::Run(HloPasses|Backend) for jit_(_collect_fn|_learn_fn|_init|run_episodes) " /tmp/timers.err \
+    | cut -c1-240 > $OUT/timers.txt
+  cat $OUT/timers.txt
   echo "== options"
   timeout 300 python3 docs/runs/2026-12-24-compile-options.py pallas 2> /tmp/options.err | tee $OUT/options.jsonl
   tail -c 400 /tmp/options.err
