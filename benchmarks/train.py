@@ -115,6 +115,7 @@ def main(argv: list[str]) -> int:
         "wall_seconds": wall,
         "compile_seconds": result.compile_seconds,
         "first_epoch_seconds": result.first_epoch_seconds,
+        "timeline": {name: round(seconds, 2) for name, seconds in result.timeline.items()},
         "evaluations_to_target": len(until_target),
         "evaluation_seconds_to_target": evaluation_seconds,
         "deferred_evaluations": result.deferred_evaluations,

@@ -160,6 +160,9 @@ class Trainer:
         self._learn_pending: concurrent.futures.Future | None = None  # learn, compiling ahead of time
         self._idle_half = None  # the learn half of an epoch before learning starts
         self._metric_shapes = None  # of `learn`'s metrics, recorded when it is traced
+        self.compile_timeline: dict[str, tuple[float, float | None]] = {}
+        """For each program `compile` compiles: the `time.perf_counter()` at which it went to XLA
+        (its tracing or loading done) and at which its compilation ended (None until then)."""
 
     @property
     def aux_size(self) -> int:
@@ -292,7 +295,9 @@ class Trainer:
         def compile_one(name, lowered, program):
             tick = time.perf_counter()
             compiled = lowered.compile()
-            seconds[name] = time.perf_counter() - tick
+            done = time.perf_counter()
+            seconds[name] = done - tick
+            self.compile_timeline[name] = (self.compile_timeline[name][0], done)
             return compiled if program is None else CompiledProgram(program, compiled)
 
         def submit(name, fn, jitted, args, donate=False):
@@ -304,7 +309,9 @@ class Trainer:
             else:
                 program, _ = store.get_or_trace(name, lambda: StoredProgram.trace(fn, *args))
                 lowered = program.lower(donate)
-            seconds["lower"] += time.perf_counter() - tick
+            traced = time.perf_counter()
+            seconds["lower"] += traced - tick
+            self.compile_timeline[name] = (traced, None)
             futures[name] = pool.submit(compile_one, name, lowered, program)
             return program
 

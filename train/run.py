@@ -70,6 +70,11 @@ class RunResult:
     first_epoch_seconds: float | None = None
     """Seconds from the start of `run_training` to the end of this session's first epoch (its
     log read on the host); None if it ran none."""
+    timeline: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Seconds from the start of `run_training` at which each part of the start ended, in order:
+    "trainer" (built), "<program> traced" and "<program> compiled" for each program of
+    `Trainer.compile` (its tracing or loading, then its XLA compilation), "ready" (`compile`
+    returned) and "first epoch" (as `first_epoch_seconds`)."""
 
 
 def _has_complete_checkpoint(run_dir: pathlib.Path) -> bool:
@@ -173,6 +178,7 @@ def run_training(
 def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, algorithm, started) -> RunResult:
     config = _run_config(run_dir, config, resume)
     trainer = Trainer(config, algorithm=algorithm)
+    timeline = {"trainer": time.perf_counter() - started}
     replay_bytes = trainer.replay.capacity * trainer.replay.bytes_per_transition()
     memory = check_memory(replay_bytes, trainer.mesh.devices.ravel()[0])  # MemoryError before allocating
     if not resume:
@@ -196,6 +202,7 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
             print(line, flush=True)
         store = ProgramStore.beside_compile_cache(config, devices)
         compile_seconds = trainer.compile(config.eval_envs, store=store)  # the evaluation's goes on in a thread
+        ready = time.perf_counter()
         state = trainer.init()
         if resume_epoch is not None:
             state = checkpoints.restore(resume_epoch, trainer.abstract_state(state))
@@ -267,7 +274,20 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         best_epoch=evaluations.best_epoch,
         best_regraded=best_regraded,
         first_epoch_seconds=None if at["first_epoch_done"] is None else at["first_epoch_done"] - started,
+        timeline=_timeline(timeline, trainer, started, ready, at["first_epoch_done"]),
     )
+
+
+def _timeline(timeline: dict, trainer: Trainer, started: float, ready: float, first_epoch_done) -> dict[str, float]:
+    """`RunResult.timeline`, from the `time.perf_counter()`s of the start, sorted by time."""
+    for name, (traced, compiled) in trainer.compile_timeline.items():
+        timeline[f"{name} traced"] = traced - started
+        if compiled is not None:
+            timeline[f"{name} compiled"] = compiled - started
+    timeline["ready"] = ready - started
+    if first_epoch_done is not None:
+        timeline["first epoch"] = first_epoch_done - started
+    return dict(sorted(timeline.items(), key=lambda item: item[1]))
 
 
 def _interrupted(checkpoints, log, epoch: int, state) -> TrainingInterrupted:
