@@ -17,7 +17,7 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 [ -d .alt ] && { python3 -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target /tmp/alt-proj ./.alt || exit; }
 nvidia-smi --query-gpu=name --format=csv,noheader
 export MJX_PEG_COMPILE_CACHE=off
-keep='"seconds_to_target"|"first_epoch_seconds"|"env_steps_to_target"|"lower"|"init"|"idle"|"learn"|"evaluate-1024"|"collect"|"env_steps_per_s_learning_steady"'
+keep='"timeline"|traced"|compiled"|"ready"|"first epoch"|"trainer"|"seconds_to_target"|"first_epoch_seconds"|"env_steps_to_target"|"lower"|"init"|"idle"|"learn"|"evaluate-1024"|"collect"|"env_steps_per_s_learning_steady"'
 train() {  # label path [XLA_FLAGS]
   (cd /tmp && XLA_FLAGS="$3" PYTHONPATH=$2:/tmp/site timeout 120 python3 -m mjx_peg.cli bench train \
     --preset gpu-sample-rich --seed 1 --kernel pallas --json-out $OUT/train-$1.json > $OUT/train-$1.txt 2>&1)
