@@ -92,13 +92,14 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     assert report["evaluation_seconds_to_target"] == evals[0]["wall_seconds"] - evals[0]["due_seconds"] > 0
     assert 0.0 <= report["random_success"] <= 1.0 and report["env_steps_per_s_env_only"] > 0
     assert {"lower", "init", "collect", "learn"} <= set(report["compile_seconds"])
-    # The start's timeline: in order, each program traced before it compiled, and compiled for
-    # as long as compile_seconds says; training started once init, collect and idle compiled.
+    # The start's timeline: in order, each program traced, then compiled for at least the
+    # seconds compile_seconds gives (it may wait for a free worker in between); training started
+    # once init, collect and idle compiled.
     timeline = report["timeline"]
     assert list(timeline.values()) == sorted(timeline.values()) and next(iter(timeline)) == "trainer"
     for name in ("init", "collect", "learn", "idle", f"evaluate-{PRESETS['tiny'].eval_envs}"):
         compiled = timeline[f"{name} compiled"] - timeline[f"{name} traced"]
-        assert compiled == pytest.approx(report["compile_seconds"][name], abs=0.02), name
+        assert compiled >= report["compile_seconds"][name] - 0.02, name
     assert max(timeline[f"{name} compiled"] for name in ("init", "collect", "idle")) <= timeline["ready"]
     assert timeline["ready"] < timeline["first epoch"] == pytest.approx(report["first_epoch_seconds"], abs=0.01)
     assert "seconds_to_target" in capsys.readouterr().out

@@ -161,8 +161,9 @@ class Trainer:
         self._idle_half = None  # the learn half of an epoch before learning starts
         self._metric_shapes = None  # of `learn`'s metrics, recorded when it is traced
         self.compile_timeline: dict[str, tuple[float, float | None]] = {}
-        """For each program `compile` compiles: the `time.perf_counter()` at which it went to XLA
-        (its tracing or loading done) and at which its compilation ended (None until then)."""
+        """For each program `compile` compiles: the `time.perf_counter()` at which its tracing or
+        loading ended (it then waits for a free worker, if need be, and compiles) and at which its
+        compilation ended (None until then)."""
 
     @property
     def aux_size(self) -> int:

@@ -73,7 +73,8 @@ class RunResult:
     timeline: dict[str, float] = dataclasses.field(default_factory=dict)
     """Seconds from the start of `run_training` at which each part of the start ended, in order:
     "trainer" (built), "<program> traced" and "<program> compiled" for each program of
-    `Trainer.compile` (its tracing or loading, then its XLA compilation), "ready" (`compile`
+    `Trainer.compile` (its tracing or loading, then its XLA compilation, which may first wait
+    for one of `compile`'s workers), "ready" (`compile`
     returned) and "first epoch" (as `first_epoch_seconds`)."""
 
 
