@@ -74,8 +74,8 @@ class RunResult:
     """Seconds from the start of `run_training` at which each part of the start ended, in order:
     "trainer" (built), "<program> traced" and "<program> compiled" for each program of
     `Trainer.compile` (its tracing or loading, then its XLA compilation, which may first wait
-    for one of `compile`'s workers), "ready" (`compile`
-    returned) and "first epoch" (as `first_epoch_seconds`)."""
+    for one of `compile`'s workers), "ready" (`compile` returned) and "first epoch" (as
+    `first_epoch_seconds`)."""
 
 
 def _has_complete_checkpoint(run_dir: pathlib.Path) -> bool:
