@@ -179,7 +179,7 @@ def run_training(
 def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_baseline, algorithm, started) -> RunResult:
     config = _run_config(run_dir, config, resume)
     trainer = Trainer(config, algorithm=algorithm)
-    timeline = {"trainer": time.perf_counter() - started}
+    trainer_built = time.perf_counter()
     replay_bytes = trainer.replay.capacity * trainer.replay.bytes_per_transition()
     memory = check_memory(replay_bytes, trainer.mesh.devices.ravel()[0])  # MemoryError before allocating
     if not resume:
@@ -275,12 +275,13 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
         best_epoch=evaluations.best_epoch,
         best_regraded=best_regraded,
         first_epoch_seconds=None if at["first_epoch_done"] is None else at["first_epoch_done"] - started,
-        timeline=_timeline(timeline, trainer, started, ready, at["first_epoch_done"]),
+        timeline=_timeline(trainer, started, trainer_built, ready, at["first_epoch_done"]),
     )
 
 
-def _timeline(timeline: dict, trainer: Trainer, started: float, ready: float, first_epoch_done) -> dict[str, float]:
+def _timeline(trainer: Trainer, started: float, built: float, ready: float, first_epoch_done) -> dict[str, float]:
     """`RunResult.timeline`, from the `time.perf_counter()`s of the start, sorted by time."""
+    timeline = {"trainer": built - started}
     for name, (traced, compiled) in trainer.compile_timeline.items():
         timeline[f"{name} traced"] = traced - started
         if compiled is not None:
