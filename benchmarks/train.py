@@ -3,7 +3,8 @@
 Runs a real training run (a preset, by default "gpu") into a fresh run folder, compilation
 included in the wall-clock, and measures the env-only throughput of the same batch of envs in
 the same process as the baseline for "env-steps/s while learning". It also reports when the
-first epoch ended and the seconds the evaluations took up to the target.
+first epoch ended and the seconds the evaluations took up to the target, and the host it ran
+on: compile times differ between hosts of one GPU, since XLA compiles on the CPU.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import time
 
 import jax
 
+from benchmarks.host import host_summary
 from train.config import PRESETS
 
 
@@ -80,6 +82,7 @@ def main(argv: list[str]) -> int:
         config = dataclasses.replace(config, env=dataclasses.replace(config.env, render=render))
     run_dir = pathlib.Path(command.run_dir or tempfile.mkdtemp(prefix="mjx-peg-bench-")) / "run"
     device = jax.devices()[0]
+    host = host_summary()  # before the run, whose compilations load the CPU
     started = time.perf_counter()
     result = run_training(config, run_dir, progress=False, random_baseline=True)
     wall = time.perf_counter() - started
@@ -103,6 +106,7 @@ def main(argv: list[str]) -> int:
     evaluation_seconds = sum(e["wall_seconds"] - e["due_seconds"] for e in until_target)
     report = {
         "device": f"{device.platform}:{device.device_kind}",
+        "host": host,
         "preset": command.preset,
         "seed": config.seed,
         "kernel": config.env.render.kernel,

@@ -2,6 +2,7 @@
 
 import ast
 import json
+import os
 import pathlib
 
 import pytest
@@ -78,6 +79,7 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     report = json.loads(path.read_text())
     evals = [json.loads(line) for line in (tmp_path / "run" / "eval.jsonl").read_text().splitlines()]
     assert report["seed"] == 3 and json.loads((tmp_path / "run" / "config.json").read_text())["seed"] == 3
+    assert report["host"]["cores"] == os.cpu_count() and report["host"]["cpu"]
     # A target of 0 is reached by the first evaluation, and it stops the run there: if it waited
     # for its program to compile, the checkpoint of the same epoch waited for it in turn.
     assert report["seconds_to_target"] == evals[0]["wall_seconds"]
