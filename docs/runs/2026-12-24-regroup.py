@@ -25,8 +25,9 @@ Then the first layer itself (16 features, 8x8 at stride 4, bfloat16), its forwar
 filter gradient as learn needs them (`jax.value_and_grad` of the sum of squares over the
 kernel), from each input layout: `network` (the regrouping above, then a 2x2 convolution at
 stride 1), `nchw-strided` (the stacks as the replay gathers them, (4, 64, 64), in a plain
-8x8 stride-4 convolution), `nhwc-strided` (as `nn.Conv`) and `blocked-store`. Each is checked
-against `network` to bfloat16's rounding.
+8x8 stride-4 convolution), `nhwc-strided` (as `nn.Conv`) and `blocked-store`. `network` is
+checked equal to `SpaceToDepthConv` itself, and each other layout against it to bfloat16's
+rounding.
 """
 
 import json
@@ -38,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mjx_peg  # noqa: F401  (mjx-peg's XLA flags, before JAX starts)
+from train.networks import SpaceToDepthConv
 
 batch = int(sys.argv[1]) if len(sys.argv) > 1 else 2048
 size, stack, block, out = 64, 4, 4, 16  # out: blocks a side, for a 15x15 output of the 8x8 kernel
@@ -155,6 +157,12 @@ layers = {
     "blocked-store": (lambda w, x: conv(blocked_store(x), frame_major_kernel_of(w), 1, "NHWC"), blocked),
 }
 
+
+# The `network` layer is `train.networks.SpaceToDepthConv` itself (after `QNetwork`'s scaling).
+s2d = SpaceToDepthConv(features, kernel_size, block, dtype=scale)
+params = {"params": {"kernel": kernel, "bias": jnp.zeros(features)}}
+own = jax.jit(s2d.apply)(params, frames.astype(scale) / 255.0)
+assert np.array_equal(np.asarray(own), np.asarray(jax.jit(layers["network"][0])(kernel, frames)[1])), "network"
 
 outputs = {}
 for name, (loss, x) in layers.items():
