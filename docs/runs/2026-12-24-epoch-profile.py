@@ -2,17 +2,21 @@
 programs under `jax.profiler`, each kernel's time summed by the XLA instruction that launched it
 and named by the JAX operation it came from. Prints one JSON line.
 
-    python3 docs/runs/2026-12-24-epoch-profile.py pallas 5 [PRESET]
+    python3 docs/runs/2026-12-24-epoch-profile.py pallas 5 [PRESET | VARIANT]
 
-Traces the given number of epochs after three untimed ones (past `learning_starts`), then
-times four evaluations of `eval_envs` episodes, results on the host (the first waits for its
+VARIANT: one of docs/runs/2026-12-24-low-replay.py's (the `gpu-sample-rich` preset at a lower
+replay ratio, such as r32g16). Times the given number of epochs sent back to back after three
+untimed ones (past `learning_starts`), then traces as many under the profiler, then times
+four evaluations of `eval_envs` episodes, results on the host (the first waits for its
 program).
 """
 
 import collections
 import dataclasses
 import glob
+import importlib.util
 import json
+import pathlib
 import re
 import sys
 import tempfile
@@ -25,7 +29,15 @@ from train.config import PRESETS
 from train.loop import Trainer
 
 kernel, epochs = sys.argv[1], int(sys.argv[2])
-config = PRESETS[sys.argv[3] if len(sys.argv) > 3 else "gpu-sample-rich"]
+name = sys.argv[3] if len(sys.argv) > 3 else "gpu-sample-rich"
+if name in PRESETS:
+    config = PRESETS[name]
+else:
+    path = pathlib.Path(__file__).with_name("2026-12-24-low-replay.py")
+    spec = importlib.util.spec_from_file_location("low_replay", path)
+    low_replay = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(low_replay)
+    config = low_replay.variant(name, seed=0)
 render = dataclasses.replace(config.env.render, kernel=kernel)
 config = dataclasses.replace(config, env=dataclasses.replace(config.env, render=render))
 trainer = Trainer(config)
@@ -35,6 +47,12 @@ for _ in range(3):
     ts, log = trainer.epoch(ts)
 jax.block_until_ready(ts)
 assert bool(log.learning), "the traced epochs should take gradient steps"
+
+tick = time.perf_counter()
+for _ in range(epochs):
+    ts, log = trainer.epoch(ts)
+jax.block_until_ready(ts)
+unprofiled_s = time.perf_counter() - tick
 
 directory = tempfile.mkdtemp()
 jax.profiler.start_trace(directory)
@@ -88,12 +106,16 @@ def source_of(module: str, op: str) -> str:
     return ""
 
 
-top = sorted(totals.items(), key=lambda item: -item[1])[:40]
+top = sorted(totals.items(), key=lambda item: -item[1])[:15]
 report = {
     "device": jax.devices()[0].device_kind,
     "kernel": kernel,
+    "config": name,
     "epochs": epochs,
-    "wall_ms_per_epoch": 1e3 * wall_s / epochs,
+    "env_steps_per_epoch": config.steps_per_epoch,
+    "gradient_steps_per_epoch": config.updates_per_epoch,
+    "wall_ms_per_epoch": 1e3 * unprofiled_s / epochs,
+    "wall_ms_per_epoch_profiled": 1e3 * wall_s / epochs,
     "evaluation_ms": evaluation_ms,
     "gpu_us_per_epoch_by_module": {m: us / epochs for m, us in sorted(modules.items(), key=lambda x: -x[1])},
     "kernels_per_epoch_by_module": {m: sum(c for (mm, _), c in counts.items() if mm == m) / epochs for m in modules},

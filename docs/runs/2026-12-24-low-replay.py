@@ -84,12 +84,6 @@ def main() -> None:
             evals[-1]["due_seconds"] - evals[0]["due_seconds"], 1e-9
         )
     env_rate = env_only_rate(make_env(config.env), config.num_envs)
-    epoch = config.steps_per_epoch
-    grads_at = None
-    if reached:
-        epochs = reached["env_steps"] // epoch
-        learning_epochs = max(0, epochs - (-(-config.learning_starts // epoch)) + 1)
-        grads_at = learning_epochs * config.updates_per_epoch
     print(
         json.dumps(
             {
@@ -100,7 +94,7 @@ def main() -> None:
                 "gradient_steps_per_epoch": config.updates_per_epoch,
                 "seconds_to_95": reached["wall_seconds"] if reached else None,
                 "env_steps_to_95_M": round(reached["env_steps"] / MILLION, 3) if reached else None,
-                "gradient_steps_to_95": grads_at,
+                "gradient_steps_to_95": reached["grad_steps"] if reached else None,
                 "first_epoch_s": result.first_epoch_seconds,
                 "successes": [round(e["success_rate"], 3) for e in evals],
                 "steady_env_steps_per_s_M": round(steady / MILLION, 3) if steady else None,
