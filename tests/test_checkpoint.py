@@ -1,5 +1,6 @@
 """Checkpoints: the policy folder round trip, and kills during saves."""
 
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -216,3 +217,19 @@ def test_a_cpu_state_is_copied_to_host_memory_not_snapshot_on_the_device():
     """On CPU the device's memory is the host's: the automatic choice copies to host at once."""
     leaves = {"0": jnp.zeros((1000,), jnp.float32)}
     assert not _device_has_room_for(leaves)
+
+
+def test_policy_exports_in_a_thread_beside_checkpoint_saves(tiny_config, params, tmp_path):
+    """A run writes its policy folders in a thread while a checkpoint is saved in the background.
+    Two of orbax's asynchronous saves at once in one process collide (a step's temporary folder
+    made twice, a write into a folder the other removed); the export's save must not be one."""
+    checkpoints = RunCheckpoints(tmp_path / "run", keep=2, snapshot_on_device=False)
+    state = {"big": np.arange(2_000_000, dtype=np.float32), "epoch": np.int32(0)}
+    with concurrent.futures.ThreadPoolExecutor(1) as exporter:
+        for epoch in range(1, 13):
+            export = exporter.submit(export_policy, tmp_path / "policy", params, tiny_config, {"epoch": epoch})
+            checkpoints.save(epoch, {**state, "epoch": np.int32(epoch)})
+            export.result()
+            assert checkpoints.latest_epoch() == epoch
+    checkpoints.close()
+    assert load_policy(tmp_path / "policy").metadata == {"epoch": 12}

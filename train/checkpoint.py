@@ -263,9 +263,11 @@ def export_policy(path: pathlib.Path, params, config: TrainConfig, metadata: dic
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    checkpointer = ocp.StandardCheckpointer()
-    checkpointer.save(tmp / "params", jax.device_get(without_aux_head(params)))  # acting needs no aux head
-    checkpointer.wait_until_finished()
+    # A synchronous save: a run exports in a thread while its checkpoint's asynchronous save may
+    # be in flight, and two of orbax's asynchronous saves at once in one process collide.
+    checkpointer = ocp.Checkpointer(ocp.StandardCheckpointHandler())
+    on_host = jax.device_get(without_aux_head(params))  # acting needs no aux head
+    checkpointer.save(tmp / "params", args=ocp.args.StandardSave(on_host))
     sidecar = {
         "format": POLICY_FORMAT,
         "network": config_to_dict(config.network),
