@@ -1,7 +1,8 @@
 """The host's work per epoch for `episodes.csv` (docs/benchmarks.md, "Host work per epoch"):
-`RunLog.episodes` on epochs of 4 x 4096 env steps that finish about 160 and 1,800 episodes.
+`RunLog.episodes` on epochs of 4 x 4096 env steps that finish about 160 and 1,800 episodes
+(or ROLLOUT_STEPS x 4096).
 
-    python3 docs/runs/2026-12-23-episode-log-probe.py
+    python3 docs/runs/2026-12-23-episode-log-probe.py [ROLLOUT_STEPS]
 """
 
 import pathlib
@@ -15,7 +16,7 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))
 from train.logs import RunLog
 
-ROLLOUT_STEPS, NUM_ENVS, EPOCHS, ROUNDS = 4, 4096, 20, 15
+ROLLOUT_STEPS, NUM_ENVS, EPOCHS, ROUNDS = int(sys.argv[1]) if len(sys.argv) > 1 else 4, 4096, 20, 15
 
 
 def epoch_log(rng, finish_rate):
