@@ -19,6 +19,7 @@ import json
 import os
 import pathlib
 import shutil
+import threading
 import typing
 
 import jax
@@ -34,6 +35,13 @@ from train.networks import QNetwork, without_aux_head
 POLICY_FORMAT = 1
 POLICY_FILE = "policy.json"
 CONFIG_FILE = "config.json"
+
+_SAVES = threading.Lock()
+"""Held through every orbax save of this module. orbax 0.12's saves share process-wide
+signalling state (operation ids, step-folder signals): two saves in flight at once, in two
+threads, collide (a step's temporary folder made twice, a write into a folder the other removed,
+a 300 s wait for a signal that never comes). A run writes its policy folders in one thread and
+its checkpoints in another, so every save is synchronous and takes this lock."""
 
 
 class CheckpointError(ValueError):
@@ -88,15 +96,15 @@ def write_json_atomic(path: pathlib.Path, payload: dict) -> None:
 class RunCheckpoints:
     """Full-state checkpoints of one run, by epoch.
 
+    `save` returns once it holds a copy of the state, and writes it in a background thread.
     `snapshot_on_device`: None (default) copies the state on the device when the device has
-    room for a copy and then brings it to host memory in a background thread, so `save` returns
-    at once; otherwise (and on CPU, whose memory is the host's) `save` copies to host itself.
-    True or False forces one way.
+    room for a copy, and the thread brings it to host memory; otherwise (and on CPU, whose
+    memory is the host's) `save` copies to host memory itself. True or False forces one way.
     """
 
     def __init__(self, run_dir: pathlib.Path, keep: int, snapshot_on_device: bool | None = None):
         self.directory = pathlib.Path(run_dir).absolute() / "checkpoints"
-        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
         self._manager = ocp.CheckpointManager(self.directory, options=options)
         self._snapshot_on_device = snapshot_on_device
         self._copier = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="checkpoint-copy")
@@ -122,13 +130,14 @@ class RunCheckpoints:
             on_device = _device_has_room_for(leaves)
         if on_device:
             snapshot = jax.tree.map(jnp.copy, leaves)
-            self._copying = self._copier.submit(self._write, epoch, snapshot)
-        else:
-            self._write(epoch, leaves)
+        else:  # a copy: on CPU a jax array's host view is its buffer, which the next epoch reuses
+            snapshot = jax.tree.map(lambda leaf: np.array(leaf, copy=True), leaves)
+        self._copying = self._copier.submit(self._write, epoch, snapshot)
 
     def _write(self, epoch: int, leaves: dict) -> None:
         on_host = jax.device_get(leaves)
-        self._manager.save(epoch, args=ocp.args.StandardSave(on_host), force=True)
+        with _SAVES:
+            self._manager.save(epoch, args=ocp.args.StandardSave(on_host), force=True)
 
     def wait(self) -> None:
         """Blocks until the save in progress (if any) is on disk; raises its error, if any."""
@@ -263,11 +272,10 @@ def export_policy(path: pathlib.Path, params, config: TrainConfig, metadata: dic
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    # A synchronous save: a run exports in a thread while its checkpoint's asynchronous save may
-    # be in flight, and two of orbax's asynchronous saves at once in one process collide.
-    checkpointer = ocp.Checkpointer(ocp.StandardCheckpointHandler())
+    checkpointer = ocp.Checkpointer(ocp.StandardCheckpointHandler())  # synchronous (see `_SAVES`)
     on_host = jax.device_get(without_aux_head(params))  # acting needs no aux head
-    checkpointer.save(tmp / "params", args=ocp.args.StandardSave(on_host))
+    with _SAVES:
+        checkpointer.save(tmp / "params", args=ocp.args.StandardSave(on_host))
     sidecar = {
         "format": POLICY_FORMAT,
         "network": config_to_dict(config.network),
