@@ -220,9 +220,9 @@ def test_a_cpu_state_is_copied_to_host_memory_not_snapshot_on_the_device():
 
 
 def test_policy_exports_in_a_thread_beside_checkpoint_saves(tiny_config, params, tmp_path):
-    """A run writes its policy folders in a thread while a checkpoint is saved in the background.
-    Two of orbax's asynchronous saves at once in one process collide (a step's temporary folder
-    made twice, a write into a folder the other removed); the export's save must not be one."""
+    """A run writes its policy folders in a thread while a checkpoint is saved in another. Two of
+    orbax's saves in flight at once in one process collide (a step's temporary folder made twice,
+    a write into a folder the other removed, a 300 s wait for a signal): none may overlap."""
     checkpoints = RunCheckpoints(tmp_path / "run", keep=2, snapshot_on_device=False)
     state = {"big": np.arange(2_000_000, dtype=np.float32), "epoch": np.int32(0)}
     with concurrent.futures.ThreadPoolExecutor(1) as exporter:
