@@ -523,6 +523,79 @@ def test_the_run_sends_the_next_epoch_before_reading_a_log_and_trains_as_a_plain
     assert read_episodes(run_dir) == [row for row in read_episodes(tiny_run[0]) if row[1] in ("epoch", "1", "2", "3")]
 
 
+class CompiledFirst(Trainer):
+    """A Trainer whose `compile` returns once every program is compiled: no epoch or evaluation
+    of the run waits for one."""
+
+    def compile(self, *args, **kwargs):
+        seconds = super().compile(*args, **kwargs)
+        for future in (self._learn_pending, *self.evaluator.pending.values()):
+            future.result()
+        return seconds
+
+
+def test_an_evaluation_goes_to_the_devices_before_the_next_epoch_and_is_read_while_it_runs(
+    tiny_config, tiny_run, tmp_path, monkeypatch
+):
+    """An evaluation between checkpoints keeps the epoch pipeline full: it is sent on a copy of
+    its epoch's params before the next epoch (which donates them), and its result is read after
+    that epoch is sent; its records are those of the run that evaluated at its checkpoints, with
+    nothing in flight."""
+    events = []
+
+    class RecordingTrainer(CompiledFirst):
+        def epoch(self, ts):
+            events.append("send")
+            return super().epoch(ts)
+
+        def evaluate(self, params, seed, num_episodes=None, epsilon=0.0):
+            events.append("evaluate")
+            return super().evaluate(params, seed, num_episodes, epsilon)
+
+        def to_host(self, tree):
+            if hasattr(tree, "finished"):  # an epoch's log
+                events.append("read")
+            elif hasattr(tree, "final_distance_mm"):  # an evaluation's result
+                events.append("read evaluation")
+            return Trainer.to_host(tree)
+
+    monkeypatch.setattr("train.run.Trainer", RecordingTrainer)
+    assert tiny_config.eval_every == 2 and tiny_config.num_epochs == 4
+    run_dir = tmp_path / "evaluating"
+    run_training(dataclasses.replace(tiny_config, checkpoint_every=100), run_dir, progress=False)
+    epochs = events[events.index("send") :]
+    epoch_1 = ["send", "send", "read"]
+    epoch_2 = ["evaluate", "send", "read", "read evaluation"]  # the evaluation of epoch 2 runs before epoch 3
+    epoch_3 = ["send", "read"]
+    epoch_4 = ["evaluate", "read", "read evaluation"]  # the last: nothing follows
+    assert epochs[:12] == epoch_1 + epoch_2 + epoch_3 + epoch_4, events
+
+    def records(folder):
+        lines = (folder / "eval.jsonl").read_text().splitlines()
+        timings = ("wall_seconds", "due_seconds")
+        return [{k: v for k, v in json.loads(line).items() if k not in timings} for line in lines]
+
+    assert [r["epoch"] for r in records(run_dir)] == [2, 4]
+    assert records(run_dir) == records(tiny_run[0])  # evaluated with its checkpoints, the pipeline drained
+
+
+def test_an_evaluation_that_reaches_the_target_stops_the_run_after_the_epoch_in_flight(
+    tiny_config, tmp_path, monkeypatch
+):
+    """A target of 0 is reached by the first evaluation (epoch 2, no checkpoint due): epoch 3
+    was sent before its result was read, so the run ends there, saved, without evaluating it."""
+    monkeypatch.setattr("train.run.Trainer", CompiledFirst)
+    config = dataclasses.replace(tiny_config, stop_at_success=0.0, checkpoint_every=100)
+    result = run_training(config, tmp_path / "run", progress=False)
+    evals = [json.loads(line) for line in (tmp_path / "run" / "eval.jsonl").read_text().splitlines()]
+    assert [e["epoch"] for e in evals] == [2] and result.epochs == 3
+    assert result.env_steps == 3 * config.steps_per_epoch
+    checkpoints = RunCheckpoints(tmp_path / "run", config.keep_checkpoints)
+    assert checkpoints.latest_epoch() == 3
+    checkpoints.close()
+    assert load_policy(tmp_path / "run" / "policy").metadata["epoch"] == 2
+
+
 def test_resume_needs_a_run(tiny_config, tmp_path):
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         run_training(tiny_config, tmp_path / "empty", resume=True, progress=False)

@@ -148,7 +148,8 @@ class TrainConfig:
     keep_checkpoints: int = 2
     """Full checkpoints kept on disk."""
     stop_at_success: float = 1.1
-    """Stop once an evaluation's greedy success rate reaches this (above 1: never)."""
+    """Stop once an evaluation's greedy success rate reaches this (above 1: never): at its epoch,
+    or after the next, if that one was already sent to the devices."""
 
     def __post_init__(self):
         check_field_types(self)

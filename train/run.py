@@ -339,10 +339,11 @@ class _Flight:
     sent: float  # time.perf_counter() when it was sent
 
     @classmethod
-    def send(cls, trainer, state) -> _Flight:
-        first_env_step = int(state.env_steps)
+    def send(cls, trainer, state, first_env_step: int) -> _Flight:
+        """Sends the epoch after `state` (which it donates) without waiting for `state`: its env
+        steps, `first_env_step`, are counted on the host."""
         sent = time.perf_counter()
-        state, log = trainer.epoch(state)  # donates `state`
+        state, log = trainer.epoch(state)
         return cls(state, log, first_env_step, sent)
 
 
@@ -350,26 +351,32 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
     """The epoch loop, from `at["state"]` to `last_epoch`; returns the last epoch (an early stop's).
 
     The next epoch goes to the devices before the host reads an epoch's log, so they never wait
-    for the host's bookkeeping (the log, the progress bar), except after the epochs whose state
-    the host needs (evaluations, checkpoints, the last epoch) and while an evaluation waits for
-    its program. `at` holds the last finished epoch's state and number at every moment, so that
-    an interrupt leaves them for `_interrupted` (and `at["first_epoch_done"]` the time.perf_counter()
-    when the first epoch's log was read); a Ctrl+C (`stop.requested`) ends the loop after
-    the epochs in flight, as a KeyboardInterrupt.
+    for the host's bookkeeping (the log, the progress bar, an evaluation's record), except after
+    the epochs whose state the host needs (checkpoints, the last epoch) and while the learn
+    program compiles. An evaluation is sent before the next epoch, on a copy of its params; the
+    host reads its result while that epoch runs. When it reaches `stop_at_success`, the run
+    stops after the epoch in flight, if one is. `at` holds the last
+    finished epoch's state and number at every moment, so that an interrupt leaves them for
+    `_interrupted` (and `at["first_epoch_done"]` the time.perf_counter() when the first epoch's
+    log was read); a Ctrl+C (`stop.requested`) ends the loop after the epochs in flight, as a
+    KeyboardInterrupt.
     """
     recent_success: list[int] = []
     flight, finished_at = None, 0.0
+    env_steps = int(at["state"].env_steps)  # then counted on the host: reading the state would wait for its epoch
     while at["epoch"] < last_epoch:
         if flight is None:
             if stop.requested:
                 raise KeyboardInterrupt
-            flight = _Flight.send(trainer, at["state"])
+            flight = _Flight.send(trainer, at["state"], env_steps)
         epoch = at["epoch"] + 1
-        evaluation_due = epoch % config.eval_every == 0 or epoch == last_epoch
+        env_steps = flight.first_env_step + config.steps_per_epoch
+        evaluation_due = epoch % config.eval_every == 0 or (epoch == last_epoch and not evaluations.reached_target)
         checkpoint_due = epoch % config.checkpoint_every == 0 or epoch == last_epoch
-        needs_state = evaluation_due or checkpoint_due
-        ahead = not (needs_state or stop.requested or evaluations.waiting or trainer.learn_compiling())
-        following = _Flight.send(trainer, flight.state) if ahead else None  # donates this epoch's state
+        ahead = not (checkpoint_due or stop.requested or trainer.learn_compiling())
+        # Launched before the next epoch donates the state: the devices run it first.
+        evaluation = evaluations.launch(flight.state, epoch) if evaluation_due else None
+        following = _Flight.send(trainer, flight.state, env_steps) if ahead else None
         epoch_log = trainer.to_host(flight.log)
         state = flight.state
         at.update(state=state, epoch=epoch)  # donated if `following` was sent: a second Ctrl+C then saves nothing
@@ -387,18 +394,18 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
         recent_success = (recent_success + [row.success for row in rows])[-200:]
         now = time.perf_counter()
         rate = config.steps_per_epoch / (now - max(flight.sent, finished_at))
-        evaluations.run_ready()  # those that waited for their program, once it is compiled
-        if evaluation_due:
+        if evaluation is not None:
             train_success = float(np.mean(recent_success)) if len(recent_success) >= MIN_TRAIN_EPISODES else None
-            evaluations.due(state, loss, float(epoch_log.epsilon), rate, last_epoch, train_success)
+            evaluations.due(evaluation, loss, float(epoch_log.epsilon), rate, last_epoch, train_success)
+        evaluations.run_ready()  # those sent, and those that waited for their program once it is compiled
         if checkpoint_due:
             # Every evaluation due up to this epoch is recorded, its policy folders written,
             # before the checkpoint that a resume would start after: a kill between the two
             # cannot lose one.
             evaluations.run_ready(block=True)
             evaluations.wait_for_exports()
-        if evaluations.reached_target:  # only after an evaluation, so never with an epoch in flight
-            last_epoch = epoch  # stop here
+        if evaluations.reached_target and epoch < last_epoch:
+            last_epoch = epoch + (following is not None)  # here, or after the epoch in flight
         if checkpoint_due or epoch == last_epoch:
             checkpoints.save(epoch, state)
         bar.update(task, completed=epoch, rate=rate)

@@ -1,9 +1,12 @@
 """A run's greedy evaluations: scheduled every `eval_every` epochs, logged, exported, printed.
 
-`Trainer.compile` returns while the evaluation still compiles in a thread. An evaluation that
-falls due before it is compiled does not stop training: it keeps a copy of the params (the
-next epoch donates them) and runs, with the seed of its own epoch, as soon as the program is
-ready; its record is the same, only later. The run's last evaluation waits for the program.
+An evaluation is launched on a copy of its epoch's params (the next epoch donates them),
+before the host has read that epoch: it is sent to the devices at once, ahead of the next
+epoch, and its result is read while that epoch runs. `Trainer.compile` returns while the
+evaluation still compiles in a thread. An evaluation that falls due before it is compiled does
+not stop training: it keeps its copy and runs, with the seed of its own epoch, as soon as the
+program is ready; its record is the same, only later. The run's last evaluation waits for the
+program.
 
 Each evaluation's policy folders (`policy/`, and `best_policy/` when it is the best so far) are
 written by one thread, in order, while training goes on; `wait_for_exports` blocks until they
@@ -23,6 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from train.checkpoint import POLICY_FILE, export_policy
+from train.evaluation import EvalResult
 from train.logs import RunLog, eval_summary, format_eval_row
 from train.loop import Trainer
 
@@ -35,6 +39,18 @@ def best_success(best_policy: pathlib.Path) -> float:
     if not sidecar.is_file():
         return -1.0
     return float(json.loads(sidecar.read_text())["metadata"]["success_rate"])
+
+
+@dataclasses.dataclass(frozen=True)
+class Launch:
+    """An evaluation launched (`RunEvaluations.launch`): copies, on the devices, of its epoch's
+    params and counters, and its result there (None while its program compiles)."""
+
+    epoch: int
+    params: dict
+    env_steps: jax.Array
+    grad_steps: jax.Array
+    result: EvalResult | None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,6 +67,7 @@ class _Due:
     last_epoch: int
     train_success: float | None
     params: dict
+    result: EvalResult | None  # sent to the devices at launch, else None
 
 
 class RunEvaluations:
@@ -89,27 +106,37 @@ class RunEvaluations:
         """Evaluations are due that wait for their program (`run_ready` runs them once it is compiled)."""
         return bool(self._waiting)
 
+    def launch(self, state, epoch: int) -> Launch:
+        """Sends the evaluation of the state of `epoch` (`epoch` given, so that the state need
+        not be read) to the devices, on copies that outlive the next epoch's donation; if its
+        program still compiles, keeps the copies for `due`."""
+        params = jax.tree.map(jnp.copy, state.learner.policy_params)
+        result = None
+        if not self.trainer.evaluation_compiling():
+            result = self.trainer.evaluate(params, seed=self.config.seed + 1_000_003 * epoch)
+        return Launch(epoch, params, jnp.copy(state.env_steps), jnp.copy(state.learner.grad_steps), result)
+
     def due(
         self, state, loss: float, epsilon: float, rate: float, last_epoch: int, train_success: float | None = None
     ) -> None:
-        """An evaluation of `state` falls due: runs now, or waits for its program to compile
-        (never at `last_epoch`, where the run ends). `train_success`: the training episodes'
-        recent success rate (None: too few ended)."""
-        epoch = int(state.epoch)
-        wait = epoch < last_epoch and self.trainer.evaluation_compiling()
-        params = jax.tree.map(jnp.copy, state.learner.policy_params) if wait else state.learner.policy_params
+        """An evaluation of `state` (a TrainState, or its `Launch`) falls due: its result is read
+        now, or it waits for its program to compile (never at `last_epoch`, where the run ends).
+        `train_success`: the training episodes' recent success rate (None: too few ended)."""
+        launch = state if isinstance(state, Launch) else self.launch(state, int(state.epoch))
+        wait = launch.epoch < last_epoch and launch.result is None and self.trainer.evaluation_compiling()
         self._waiting.append(
             _Due(
-                epoch=epoch,
-                env_steps=int(state.env_steps),
+                epoch=launch.epoch,
+                env_steps=int(launch.env_steps),
                 due_seconds=time.perf_counter() - self.started,
-                grad_steps=int(state.learner.grad_steps),
+                grad_steps=int(launch.grad_steps),
                 loss=loss,
                 epsilon=epsilon,
                 rate=rate,
                 last_epoch=last_epoch,
                 train_success=train_success,
-                params=params,
+                params=launch.params,
+                result=launch.result,
             )
         )
         self.deferred += int(wait)
@@ -139,7 +166,10 @@ class RunEvaluations:
 
     def _evaluate(self, due: _Due) -> None:
         cfg = self.config
-        result = self.trainer.to_host(self.trainer.evaluate(due.params, seed=cfg.seed + 1_000_003 * due.epoch))
+        result = due.result
+        if result is None:
+            result = self.trainer.evaluate(due.params, seed=cfg.seed + 1_000_003 * due.epoch)
+        result = self.trainer.to_host(result)
         self.summary = summary = eval_summary(result, cfg.env.start_positions)
         record = {
             "epoch": due.epoch,
@@ -159,8 +189,7 @@ class RunEvaluations:
         if summary["success_rate"] > self.best_success:
             self.best_success = summary["success_rate"]
             self._export(self.run_dir / BEST_POLICY_DIR, on_host, metadata)
-            # A copy: the next epoch donates the state's params.
-            self.best_params, self.best_epoch = jax.tree.map(jnp.copy, due.params), due.epoch
+            self.best_params, self.best_epoch = due.params, due.epoch  # a copy (`launch`)
         self.reached_target |= summary["success_rate"] >= cfg.stop_at_success
         self.report(
             format_eval_row(
