@@ -3,10 +3,24 @@
 import csv
 import io
 from types import SimpleNamespace
+from typing import NamedTuple
 
 import numpy as np
 
-from train.logs import EPISODE_FIELDS, Episode, RunLog
+from train.logs import EPISODE_FIELDS, RunLog
+
+
+class Episode(NamedTuple):
+    """A finished training episode: a row of episodes.csv, in the order of `EPISODE_FIELDS`."""
+
+    episode: int
+    epoch: int
+    env_step: int  # the env steps of the run (all envs together) when it ended
+    env: int
+    episode_return: float  # Eq. 1's ("return")
+    length: int
+    success: int  # 0 or 1
+    position: int
 
 
 def epoch_logs(rng, rollout_steps: int, num_envs: int, finish_rate: float):
@@ -53,13 +67,14 @@ def test_episodes_csv_equals_the_csv_modules_rows(tmp_path):
         for epoch, rate in enumerate((0.05, 0.3, 1.0, 0.0), start=1):
             epoch_log = epoch_logs(rng, rollout_steps, num_envs, rate)
             first_env_step = (epoch - 1) * rollout_steps * num_envs
-            rows = log.episodes(epoch, first_env_step, num_envs, epoch_log)
+            successes = log.episodes(epoch, first_env_step, num_envs, epoch_log)
             reference = reference_rows(episodes, epoch, first_env_step, num_envs, epoch_log)
-            assert rows == reference
-            assert all(type(field) in (int, float) for row in rows for field in row)
+            assert successes.tolist() == [row.success for row in reference]
             writer.writerows(reference)
             episodes += len(reference)
         assert log.num_episodes == episodes > rollout_steps * num_envs
+        log.flush()  # written in a thread: complete once flushed
+        assert (tmp_path / "episodes.csv").read_bytes() == expected.getvalue().encode()
     finally:
         log.close()
     assert (tmp_path / "episodes.csv").read_bytes() == expected.getvalue().encode()

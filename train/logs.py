@@ -2,33 +2,22 @@
 
     episodes.csv   one row per finished training episode, in order (the paper's Fig. 2 c, d)
     eval.jsonl     one JSON object per evaluation
-Both are flushed after every epoch. On resume, rows written after the restored epoch are
-dropped, so the logs of a resumed run equal those of an uninterrupted one.
+An epoch's episodes are written by a thread, in order, while training goes on (`flush` waits
+for them; the run does before each checkpoint); each evaluation is flushed as it is recorded.
+On resume, rows written after the restored epoch are dropped, so the logs of a resumed run
+equal those of an uninterrupted one.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import csv
 import json
 import pathlib
-from typing import NamedTuple
 
 import numpy as np
 
 EPISODE_FIELDS = ("episode", "epoch", "env_step", "env", "return", "length", "success", "position")
-
-
-class Episode(NamedTuple):
-    """A finished training episode: a row of episodes.csv, in the order of `EPISODE_FIELDS`."""
-
-    episode: int
-    epoch: int
-    env_step: int  # the env steps of the run (all envs together) when it ended
-    env: int
-    episode_return: float  # Eq. 1's ("return")
-    length: int
-    success: int  # 0 or 1
-    position: int
 
 
 class RunLog:
@@ -46,6 +35,8 @@ class RunLog:
             self.num_episodes = self._truncate(resume_epoch)
         self._episodes = self.episodes_path.open("a", newline="")
         self._eval = self.eval_path.open("a")
+        self._writer = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="episodes-csv")
+        self._writes: list[concurrent.futures.Future] = []
 
     def _truncate(self, epoch: int) -> int:
         with self.episodes_path.open(newline="") as f:
@@ -59,42 +50,68 @@ class RunLog:
         self.eval_path.write_text("".join(line + "\n" for line in evals))
         return len(rows)
 
-    def episodes(self, epoch: int, first_env_step: int, num_envs: int, log) -> list[Episode]:
-        """Writes the episodes an epoch finished; returns their rows.
+    def episodes(self, epoch: int, first_env_step: int, num_envs: int, log) -> np.ndarray:
+        """Appends the episodes an epoch finished to episodes.csv, in a thread; returns their
+        success (0 or 1), in order.
 
-        Column by column: on a GPU an epoch of 4096 envs can finish 1,800 episodes, and the
-        csv module's loop over their rows took a third as long as the epoch's device work.
+        On a GPU an epoch of 32 x 4096 env steps can finish 14,000 episodes, and formatting
+        their rows takes the host about as long as the epoch takes the device: in the epoch
+        loop's thread it would hold up the next epoch.
         """
+        self._raise_failed_write()
         steps, envs = np.nonzero(np.asarray(log.finished))  # of (rollout_steps, num_envs)
+        values = tuple(
+            np.asarray(column)[steps, envs]
+            for column in (log.episode_return, log.episode_length, log.success, log.position)
+        )
+        first_episode, self.num_episodes = self.num_episodes, self.num_episodes + len(steps)
+        args = (first_episode, epoch, first_env_step, num_envs, steps, envs, values)
+        self._writes.append(self._writer.submit(self._write_episodes, *args))
+        return values[2].astype(np.int64)
+
+    def _write_episodes(self, first_episode, epoch, first_env_step, num_envs, steps, envs, values) -> None:
+        """Column by column, as csv.writer writes them: str of each field, "\\r\\n" after each row
+        (the csv module's loop over the rows takes several times as long)."""
+        episode_return, length, success, position = values
         count = len(steps)
-
-        def column(values, dtype):  # the finished episodes' values, as Python numbers
-            return np.asarray(values)[steps, envs].astype(dtype).tolist()
-
         columns = (
-            range(self.num_episodes, self.num_episodes + count),
+            range(first_episode, first_episode + count),
             [epoch] * count,
             (first_env_step + (steps + 1) * num_envs).tolist(),
             envs.tolist(),
-            column(log.episode_return, np.float64),
-            column(log.episode_length, np.int64),
-            column(log.success, np.int64),  # 0 or 1
-            column(log.position, np.int64),
+            episode_return.astype(np.float64).tolist(),
+            length.astype(np.int64).tolist(),
+            success.astype(np.int64).tolist(),  # 0 or 1
+            position.astype(np.int64).tolist(),
         )
-        self.num_episodes += count
-        # As csv.writer writes them: str of each field, "\r\n" after each row.
-        text = zip(*(map(str, values) for values in columns), strict=True)
+        text = zip(*(map(str, column) for column in columns), strict=True)
         self._episodes.write("".join(",".join(fields) + "\r\n" for fields in text))
         self._episodes.flush()
-        return list(map(Episode, *columns))
+
+    def _raise_failed_write(self) -> None:
+        """Raises a finished write's error; forgets the writes that succeeded."""
+        if any(write.done() and write.exception() for write in self._writes):
+            self.flush()
+        self._writes = [write for write in self._writes if not write.done()]
+
+    def flush(self) -> None:
+        """Blocks until every episode asked for is in episodes.csv; raises the first write's error."""
+        writes, self._writes = self._writes, []
+        for write in writes:
+            write.result()
 
     def evaluation(self, record: dict) -> None:
         self._eval.write(json.dumps(record, sort_keys=True) + "\n")
         self._eval.flush()
 
     def close(self) -> None:
-        self._episodes.close()
-        self._eval.close()
+        """Writes the episodes asked for, then closes both files."""
+        try:
+            self.flush()
+        finally:
+            self._writer.shutdown()
+            self._episodes.close()
+            self._eval.close()
 
 
 def eval_summary(result, positions=(1, 2, 3)) -> dict:

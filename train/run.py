@@ -249,6 +249,7 @@ def _run_locked(config, run_dir, resume, progress, stop_after_epochs, random_bas
             state, epoch = at["state"], at["epoch"]
             evaluations.run_ready(block=True)
             evaluations.wait_for_exports()
+        log.flush()
         if checkpoints.latest_epoch() != epoch:
             checkpoints.save(epoch, state)
         log.close()
@@ -295,6 +296,7 @@ def _timeline(trainer: Trainer, started: float, built: float, ready: float, firs
 def _interrupted(checkpoints, log, epoch: int, state) -> TrainingInterrupted:
     """Ctrl+C: the last finished epoch's state saved (unless the interrupted epoch consumed it)."""
     saved = checkpoints.latest_epoch()
+    log.flush()  # the episodes up to the checkpoint, before it
     if saved != epoch:
         try:
             checkpoints.save(epoch, state)
@@ -361,7 +363,7 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
     log was read); a Ctrl+C (`stop.requested`) ends the loop after the epochs in flight, as a
     KeyboardInterrupt.
     """
-    recent_success: list[int] = []
+    recent_success = np.zeros(0, np.int64)  # of the last 200 training episodes
     flight, finished_at = None, 0.0
     env_steps = int(at["state"].env_steps)  # then counted on the host: reading the state would wait for its epoch
     while at["epoch"] < last_epoch:
@@ -390,8 +392,8 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
             )
         if at["first_epoch_done"] is None:
             at["first_epoch_done"] = time.perf_counter()
-        rows = log.episodes(epoch, flight.first_env_step, config.num_envs, epoch_log)
-        recent_success = (recent_success + [row.success for row in rows])[-200:]
+        successes = log.episodes(epoch, flight.first_env_step, config.num_envs, epoch_log)
+        recent_success = np.concatenate([recent_success, successes])[-200:]
         now = time.perf_counter()
         rate = config.steps_per_epoch / (now - max(flight.sent, finished_at))
         if evaluation is not None:
@@ -404,6 +406,7 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
             # cannot lose one.
             evaluations.run_ready(block=True)
             evaluations.wait_for_exports()
+            log.flush()
         if evaluations.reached_target and epoch < last_epoch:
             last_epoch = epoch + (following is not None)  # here, or after the epoch in flight
         if checkpoint_due or epoch == last_epoch:
