@@ -71,13 +71,11 @@ def main() -> None:
 
     def write_episodes(self, epoch, first_env_step, num_envs, log):
         if mode == "no-csv":
-            rows = [
-                logs.Episode(0, 0, 0, 0, 0.0, 0, int(s), 0) for s in np.asarray(log.success)[np.asarray(log.finished)]
-            ]
+            successes = np.asarray(log.success)[np.asarray(log.finished)].astype(np.int64)
         else:
-            rows = episodes(self, epoch, first_env_step, num_envs, log)
-        counts.append(len(rows))
-        return rows
+            successes = episodes(self, epoch, first_env_step, num_envs, log)
+        counts.append(len(successes))
+        return successes
 
     run.Trainer = TimedTrainer
     logs.RunLog.episodes = timed("episodes", write_episodes)
