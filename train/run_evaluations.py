@@ -101,11 +101,6 @@ class RunEvaluations:
         self._exporter = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy-export")
         self._exports: list[concurrent.futures.Future] = []
 
-    @property
-    def waiting(self) -> bool:
-        """Evaluations are due that wait for their program (`run_ready` runs them once it is compiled)."""
-        return bool(self._waiting)
-
     def launch(self, state, epoch: int) -> Launch:
         """Sends the evaluation of the state of `epoch` (`epoch` given, so that the state need
         not be read) to the devices, on copies that outlive the next epoch's donation; if its
