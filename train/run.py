@@ -357,11 +357,10 @@ def _epochs(trainer, at: dict, last_epoch, config, log, checkpoints, evaluations
     the epochs whose state the host needs (checkpoints, the last epoch) and while the learn
     program compiles. An evaluation is sent before the next epoch, on a copy of its params; the
     host reads its result while that epoch runs. When it reaches `stop_at_success`, the run
-    stops after the epoch in flight, if one is. `at` holds the last
-    finished epoch's state and number at every moment, so that an interrupt leaves them for
-    `_interrupted` (and `at["first_epoch_done"]` the time.perf_counter() when the first epoch's
-    log was read); a Ctrl+C (`stop.requested`) ends the loop after the epochs in flight, as a
-    KeyboardInterrupt.
+    stops after the epoch in flight, if one is. `at` holds the last finished epoch's state and
+    number at every moment, so that an interrupt leaves them for `_interrupted` (and
+    `at["first_epoch_done"]` the time.perf_counter() when the first epoch's log was read); a
+    Ctrl+C (`stop.requested`) ends the loop after the epochs in flight, as a KeyboardInterrupt.
     """
     recent_success = np.zeros(0, np.int64)  # of the last 200 training episodes
     flight, finished_at = None, 0.0
