@@ -50,6 +50,11 @@ JOB = (
             "episode_return": np.asarray(state.episode_return).tolist(),
             "frames": np.asarray(state.replay.items.frame).astype(np.int64).sum(axis=(2, 3)).tolist(),
         }
+        on_host = trainer.to_host(state.env_state)
+        out[name]["to_host"] = [
+            [type(x).__name__, list(x.shape), float(np.asarray(x, np.float64).sum())]
+            for x in jax.tree.leaves(on_host)
+        ]
     errors = {}
     for field, value in (("num_envs", 6), ("batch_size", 6)):
         try:
@@ -101,6 +106,16 @@ def test_sharded_epochs_match_one_device(results):
     np.testing.assert_allclose(sharded["frames"], single["frames"], atol=64)
     # And the params did move, so the comparison has teeth.
     assert not np.allclose(np.concatenate(single["params"]), np.concatenate(single["target"]))
+
+
+def test_to_host_gathers_every_shard_as_numpy(results):
+    sharded, single = results["sharded"], results["single"]
+    assert sharded["to_host"] and all(kind == "ndarray" for kind, _, _ in sharded["to_host"])
+    assert [shape for _, shape, _ in sharded["to_host"]] == [shape for _, shape, _ in single["to_host"]]
+    assert any(shape and shape[0] == 4 for _, shape, _ in sharded["to_host"])  # the envs' axis, whole
+    np.testing.assert_allclose(
+        [total for _, _, total in sharded["to_host"]], [total for _, _, total in single["to_host"]], rtol=1e-3, atol=64
+    )
 
 
 def test_batches_must_divide_by_the_device_count(results):

@@ -30,7 +30,12 @@ def split_along(mesh: Mesh, axis: int | None) -> NamedSharding:
 
 
 def to_host(tree):
-    """A pytree of (possibly sharded, possibly other processes') arrays as numpy, on every process."""
+    """A pytree of (possibly sharded, possibly other processes') arrays as numpy, on every process.
+
+    One process: `jax.device_get`, which starts every leaf's copy before it waits for any.
+    """
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
     return jax.tree.map(lambda x: np.asarray(multihost_utils.process_allgather(x, tiled=True)), tree)
 
 
