@@ -7,7 +7,9 @@ epochs, then times, 10 times each (medians, ms):
 - "learn send, collect done": dispatching the learn program once collect has finished;
 - "learn send, collect running": dispatching learn right after collect's dispatch (what the
   loop does): if this waits for collect, the learn program holds the host until collect ends;
-- "epoch device": both, until ready.
+- "epoch device": both, until ready;
+- "gradient steps send, collect running": as the one before, with `Trainer.learn` jitted alone
+  (no `lax.cond` on whether the epoch learns) in learn's place.
 
     python3 docs/runs/2026-12-24-send-split.py [VARIANT]
 """
@@ -46,8 +48,19 @@ def main() -> None:
     jax.block_until_ready((ts, log))
     assert bool(log.learning), "still before learning_starts"
     collect, learn = trainer._collect, trainer._learn_program(ts)
-    times = {k: [] for k in ("collect send", "collect device", "learn send, collect done",
-                             "learn send, collect running", "epoch device")}
+    plain = jax.jit(lambda ts: trainer.learn(ts.learner, ts.replay, ts.rng))
+    jax.block_until_ready(plain(ts))
+    times = {
+        k: []
+        for k in (
+            "collect send",
+            "collect device",
+            "learn send, collect done",
+            "learn send, collect running",
+            "epoch device",
+            "gradient steps send, collect running",
+        )
+    }
     for _ in range(10):
         tick = time.perf_counter()
         ts, rollout = collect(ts)
@@ -65,12 +78,21 @@ def main() -> None:
         times["learn send, collect running"].append(time.perf_counter() - between)
         jax.block_until_ready((ts, learned))
         times["epoch device"].append(time.perf_counter() - tick)
-    print(json.dumps({
-        "variant": name,
-        "device": jax.devices()[0].device_kind,
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        **{k: round(1e3 * float(np.median(v)), 2) for k, v in times.items()},
-    }))
+        ts, rollout = collect(ts)
+        between = time.perf_counter()
+        out = plain(ts)
+        times["gradient steps send, collect running"].append(time.perf_counter() - between)
+        jax.block_until_ready((ts, out))
+    print(
+        json.dumps(
+            {
+                "variant": name,
+                "device": jax.devices()[0].device_kind,
+                "xla_flags": os.environ.get("XLA_FLAGS", ""),
+                **{k: round(1e3 * float(np.median(v)), 2) for k, v in times.items()},
+            }
+        )
+    )
 
 
 if __name__ == "__main__":
