@@ -17,6 +17,7 @@ import shutil
 import sys
 import textwrap
 import threading
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -164,6 +165,23 @@ def test_the_two_program_epoch_is_the_one_program_epoch(tiny_trainer, tiny_histo
     assert len(actual) == len(expected)
     for a, e in zip(actual, expected, strict=True):
         np.testing.assert_allclose(np.asarray(a, np.float64), np.asarray(e, np.float64), rtol=1e-5, atol=1e-6)
+
+
+def test_the_host_knows_which_epochs_learn_as_the_devices_do(tiny_trainer, tiny_history):
+    """`learns_after` (the host's choice of the learn half) against `_learns` (the devices'
+    counters): on the tiny run's states, and over env steps past the replay's ring filling up
+    (64 slots an env), each with the slots that so many env steps fill."""
+    after = [(int(s.env_steps), bool(tiny_trainer._learns(s))) for s in tiny_history["states"][1:]]
+    assert [learns for _, learns in after] == [False, True, True]
+    assert all(tiny_trainer.learns_after(env_steps) == learns for env_steps, learns in after)
+    replay, num_envs = tiny_history["states"][0].replay, tiny_trainer.config.num_envs
+    for rollout_steps in range(0, 80):
+        slots = min(rollout_steps, tiny_trainer.replay.steps_per_env)
+        state = SimpleNamespace(
+            env_steps=jnp.int32(rollout_steps * num_envs), replay=replay.replace(count=jnp.int32(slots))
+        )
+        assert tiny_trainer.learns_after(rollout_steps * num_envs) == bool(tiny_trainer._learns(state)), rollout_steps
+    assert not tiny_trainer.learns_after(8) and tiny_trainer.learns_after(80 * num_envs)
 
 
 def test_epochs_before_learning_starts_run_while_learn_compiles(tiny_config, tiny_history):
@@ -497,9 +515,9 @@ def test_the_run_sends_the_next_epoch_before_reading_a_log_and_trains_as_a_plain
     events = []
 
     class RecordingTrainer(Trainer):
-        def epoch(self, ts):
+        def epoch(self, ts, env_steps=None):
             events.append(("send", int(ts.epoch) + 1))
-            return super().epoch(ts)
+            return super().epoch(ts, env_steps)
 
         def to_host(self, tree):
             if hasattr(tree, "finished"):  # an epoch's log
@@ -544,9 +562,9 @@ def test_an_evaluation_goes_to_the_devices_before_the_next_epoch_and_is_read_whi
     events = []
 
     class RecordingTrainer(CompiledFirst):
-        def epoch(self, ts):
+        def epoch(self, ts, env_steps=None):
             events.append("send")
-            return super().epoch(ts)
+            return super().epoch(ts, env_steps)
 
         def evaluate(self, params, seed, num_episodes=None, epsilon=0.0):
             events.append("evaluate")
@@ -610,10 +628,10 @@ def test_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(
     """Params turned to NaN after epoch 2 make the real compiled epoch's loss NaN in epoch 3."""
 
     class PoisonedTrainer(Trainer):
-        def epoch(self, ts):
+        def epoch(self, ts, env_steps=None):
             if int(ts.epoch) == 2:
                 ts = ts.replace(params=jax.tree.map(lambda p: p * jnp.nan, ts.params))
-            return super().epoch(ts)
+            return super().epoch(ts, env_steps)
 
     monkeypatch.setattr("train.run.Trainer", PoisonedTrainer)
     run_dir = tmp_path / "nan"

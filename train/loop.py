@@ -5,8 +5,10 @@ DQN, `train.ddqn.DDQN`, unless another is given); `init(key) -> TrainState` and
 `epoch(TrainState) -> (TrainState, EpochLog)` never return to Python inside an epoch: the
 rollout is a `lax.scan` over env steps, the updates a `lax.scan` over gradient steps, and
 epsilon and the algorithm's update live in the graph. The epoch is two compiled programs, the
-rollout and the updates, which XLA compiles in parallel; the epochs before `learning_starts`
-run while the updates still compile (with a small program that only counts the epoch). Envs,
+rollout and the updates, which XLA compiles in parallel; the host picks the second from the
+epoch's env steps (`learns_after`), so no program waits for a device value: the epochs before
+`learning_starts` run a small program that only counts the epoch, while the updates still
+compile. Envs,
 their replay columns and the batch are sharded over all devices along the env axis
 (`train.sharding`); the learner's state is replicated, and a loss that is a mean over the
 sharded batch makes XLA average the gradients across devices. `Trainer.to_host` brings sharded results to every process.
@@ -423,63 +425,76 @@ class Trainer:
         return ts, logs
 
     def _learn_fn(self, ts: TrainState, can_learn: bool = True) -> tuple[TrainState, LearnLog]:
-        """The epoch's second half: its gradient steps, once the replay can feed them (never
-        without `can_learn`: the learn half of the epochs before `learning_starts`)."""
-        cfg = self.config
+        """The epoch's second half: its gradient steps (none without `can_learn`: the learn half
+        of the epochs before the replay can feed them, `learns_after`)."""
         rng, k_update = jax.random.split(ts.rng)
-
-        def learn(learner):
-            return self.learn(learner, ts.replay, k_update)
-
-        def wait(learner):
-            if self._metric_shapes is None:  # `learn` not traced yet
-                jax.eval_shape(self.learn, learner, ts.replay, k_update)
-            return learner, jax.tree.map(lambda m: jnp.full(m.shape, jnp.nan, m.dtype), self._metric_shapes)
-
         if can_learn:
-            learning = (ts.env_steps >= cfg.learning_starts) & (
-                self.replay.num_transitions(ts.replay) >= cfg.batch_size
-            )
-            learner, metrics = jax.lax.cond(learning, learn, wait, ts.learner)
+            learner, metrics = self.learn(ts.learner, ts.replay, k_update)
         else:
-            learning = jnp.zeros((), bool)
-            learner, metrics = wait(ts.learner)
+            if self._metric_shapes is None:  # `learn` not traced yet
+                jax.eval_shape(self.learn, ts.learner, ts.replay, k_update)
+            learner = ts.learner
+            metrics = jax.tree.map(lambda m: jnp.full(m.shape, jnp.nan, m.dtype), self._metric_shapes)
         ts = ts.replace(learner=learner, rng=rng, epoch=ts.epoch + 1)
+        learning = jnp.asarray(can_learn)
         return ts, LearnLog(metrics=metrics, epsilon=self.algorithm.epsilon(ts.env_steps), learning=learning)
 
     def _idle_fn(self, ts: TrainState) -> tuple[TrainState, LearnLog]:
-        """The learn half of an epoch that ends before `learning_starts`: what `_learn_fn`
-        computes there (the epoch counted, the key split, no gradient step) in a small program
-        that runs while `_learn_fn`'s compiles."""
+        """The learn half of an epoch that ends before the replay can feed the gradient steps:
+        what `_learn_fn` computes there (the epoch counted, the key split, no gradient step) in
+        a small program that compiles in moments."""
         return self._learn_fn(ts, can_learn=False)
 
+    def learns_after(self, env_steps: int) -> bool:
+        """Whether the epoch that ends with `env_steps` collected (all envs together) takes its
+        gradient steps: `learning_starts` reached, and `batch_size` whole windows of
+        frame_stack + n_step frames in the replay. Each env step writes one time slot of every
+        env's ring, so the host knows both from the count alone."""
+        cfg = self.config
+        slots = min(env_steps // cfg.num_envs, self.replay.steps_per_env)
+        transitions = max(slots - self.replay.window + 1, 0) * cfg.num_envs
+        return env_steps >= cfg.learning_starts and transitions >= cfg.batch_size
+
+    def _learns(self, ts: TrainState) -> jax.Array:
+        """`learns_after` on the devices, from a collected state's own counters."""
+        return (ts.env_steps >= self.config.learning_starts) & (
+            self.replay.num_transitions(ts.replay) >= self.config.batch_size
+        )
+
     def _epoch_fn(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
-        """One epoch as one program: what `epoch` computes with two (the tests' reference)."""
+        """One epoch as one program, learning where the devices' counters say so: what `epoch`
+        computes with two programs that the host picks (the tests' reference)."""
         ts, rollout_log = self._collect_fn(ts)
-        ts, learn_log = self._learn_fn(ts)
+        ts, learn_log = jax.lax.cond(self._learns(ts), self._learn_fn, self._idle_fn, ts)
         return ts, EpochLog(**rollout_log._asdict(), **learn_log._asdict())
 
-    def epoch(self, ts: TrainState) -> tuple[TrainState, EpochLog]:
+    def epoch(self, ts: TrainState, env_steps: int | None = None) -> tuple[TrainState, EpochLog]:
         """One epoch: `rollout_steps` steps of every env, then the epoch's gradient steps.
 
-        The halves are two programs, so XLA compiles them in parallel. While `compile`'s learn
-        program is still compiling, an epoch that ends before `learning_starts` runs the small
-        "idle" one in its place, which computes the same (it reads the epoch's env steps back to
-        tell); the first epoch that may learn waits for it.
+        The halves are two programs, so XLA compiles them in parallel. The host picks the second
+        from `env_steps`, the env steps of `ts` (the training loop counts them; None reads them
+        from the devices, which waits for the epoch that made `ts`): "learn" if the epoch
+        `learns_after` its rollout, else the small "idle" one, which computes what "learn"
+        computes there. The first epoch that learns waits for `compile`'s learn program if it
+        is still compiling. Neither program waits for the devices, so epochs queue up behind
+        each other.
         """
+        if env_steps is None:
+            env_steps = int(ts.env_steps)
         if self._collect is None:
             self._collect = ready_everywhere(self._jit_half(self._collect_fn, ts), "collect", ts)
         ts, rollout_log = self._collect(ts)
-        ts, learn_log = self._learn_program(ts)(ts)
+        ts, learn_log = self._learn_program(ts, self.learns_after(env_steps + self.config.steps_per_epoch))(ts)
         return ts, EpochLog(**rollout_log._asdict(), **learn_log._asdict())
 
-    def _learn_program(self, ts: TrainState):
-        """The compiled learn half for the collected state `ts`: "idle" while "learn" compiles
-        and the epoch ends before `learning_starts`, else "learn" (waiting for its compile)."""
+    def _learn_program(self, ts: TrainState, learns: bool):
+        """The compiled learn half for the collected state `ts`: "learn" if the epoch `learns`
+        (waiting for its compile), else "idle"."""
+        if not learns:
+            if self._idle_half is None:
+                self._idle_half = ready_everywhere(self._jit_half(self._idle_fn, ts), "idle", ts)
+            return self._idle_half
         if self._learn_half is None and self._learn_pending is not None:
-            idle = not self._learn_pending.done() and int(ts.env_steps) < self.config.learning_starts
-            if idle and jax.process_count() == 1:  # processes must run the same programs
-                return self._idle_half
             self._learn_half, self._learn_pending = self._learn_pending.result(), None
             barrier("learn compiled")
         if self._learn_half is None:

@@ -345,7 +345,7 @@ class _Flight:
         """Sends the epoch after `state` (which it donates) without waiting for `state`: its env
         steps, `first_env_step`, are counted on the host."""
         sent = time.perf_counter()
-        state, log = trainer.epoch(state)
+        state, log = trainer.epoch(state, first_env_step)
         return cls(state, log, first_env_step, sent)
 
 
