@@ -47,7 +47,7 @@ def main() -> None:
         ts, log = trainer.epoch(ts)
     jax.block_until_ready((ts, log))
     assert bool(log.learning), "still before learning_starts"
-    collect, learn = trainer._collect, trainer._learn_program(ts)
+    collect, learn = trainer._collect, trainer._learn_program(ts, True)
     plain = jax.jit(lambda ts: trainer.learn(ts.learner, ts.replay, ts.rng))
     jax.block_until_ready(plain(ts))
     times = {
