@@ -168,20 +168,18 @@ def test_the_two_program_epoch_is_the_one_program_epoch(tiny_trainer, tiny_histo
 
 
 def test_the_host_knows_which_epochs_learn_as_the_devices_do(tiny_trainer, tiny_history):
-    """`learns_after` (the host's choice of the learn half) against `_learns` (the devices'
-    counters): on the tiny run's states, and over env steps past the replay's ring filling up
-    (64 slots an env), each with the slots that so many env steps fill."""
+    """`TrainConfig.learns_after` (the host's choice of the learn half) against `_learns` (the
+    devices' counters): on the tiny run's states, and over env steps past the replay's ring
+    filling up (64 slots an env), each with the slots that so many env steps fill."""
+    config, replay = tiny_trainer.config, tiny_history["states"][0].replay
     after = [(int(s.env_steps), bool(tiny_trainer._learns(s))) for s in tiny_history["states"][1:]]
     assert [learns for _, learns in after] == [False, True, True]
-    assert all(tiny_trainer.learns_after(env_steps) == learns for env_steps, learns in after)
-    replay, num_envs = tiny_history["states"][0].replay, tiny_trainer.config.num_envs
+    assert all(config.learns_after(env_steps) == learns for env_steps, learns in after)
     for rollout_steps in range(0, 80):
-        slots = min(rollout_steps, tiny_trainer.replay.steps_per_env)
-        state = SimpleNamespace(
-            env_steps=jnp.int32(rollout_steps * num_envs), replay=replay.replace(count=jnp.int32(slots))
-        )
-        assert tiny_trainer.learns_after(rollout_steps * num_envs) == bool(tiny_trainer._learns(state)), rollout_steps
-    assert not tiny_trainer.learns_after(8) and tiny_trainer.learns_after(80 * num_envs)
+        env_steps, slots = rollout_steps * config.num_envs, min(rollout_steps, tiny_trainer.replay.steps_per_env)
+        state = SimpleNamespace(env_steps=jnp.int32(env_steps), replay=replay.replace(count=jnp.int32(slots)))
+        assert config.learns_after(env_steps) == bool(tiny_trainer._learns(state)), rollout_steps
+    assert not config.learns_after(8) and config.learns_after(80 * config.num_envs)
 
 
 def test_epochs_before_learning_starts_run_while_learn_compiles(tiny_config, tiny_history):

@@ -213,18 +213,22 @@ class TrainConfig:
 
     @property
     def total_gradient_steps(self) -> int:
-        """Gradient steps in the run: `updates_per_epoch` in every epoch e (from 1) that ends with
-        `learning_starts` env steps collected (e * steps_per_epoch) and `batch_size` whole
-        windows of frame_stack + n_step frames in the replay ((e * rollout_steps - window + 1)
-        per env), the condition `Trainer` learns on."""
-        window = self.env.render.frame_stack + self.n_step
+        """Gradient steps in the run: `updates_per_epoch` in every epoch e (from 1) that
+        `learns_after` its e * steps_per_epoch env steps, as `Trainer` learns."""
         epoch = 1
-        while epoch <= self.num_epochs and (
-            epoch * self.steps_per_epoch < self.learning_starts
-            or (epoch * self.rollout_steps - window + 1) * self.num_envs < self.batch_size
-        ):
+        while epoch <= self.num_epochs and not self.learns_after(epoch * self.steps_per_epoch):
             epoch += 1
         return self.updates_per_epoch * (self.num_epochs - epoch + 1)
+
+    def learns_after(self, env_steps: int) -> bool:
+        """Whether the epoch that ends with `env_steps` collected (all envs together) takes its
+        gradient steps: `learning_starts` reached, and `batch_size` whole windows of
+        frame_stack + n_step frames in the replay. Each env step writes one time slot of every
+        env's ring (buffer_size // num_envs slots), so the count alone tells both."""
+        window = self.env.render.frame_stack + self.n_step
+        slots = min(env_steps // self.num_envs, self.buffer_size // self.num_envs)
+        transitions = max(slots - window + 1, 0) * self.num_envs
+        return env_steps >= self.learning_starts and transitions >= self.batch_size
 
 
 SMALL_NETWORK = NetworkConfig(

@@ -5,10 +5,10 @@ DQN, `train.ddqn.DDQN`, unless another is given); `init(key) -> TrainState` and
 `epoch(TrainState) -> (TrainState, EpochLog)` never return to Python inside an epoch: the
 rollout is a `lax.scan` over env steps, the updates a `lax.scan` over gradient steps, and
 epsilon and the algorithm's update live in the graph. The epoch is two compiled programs, the
-rollout and the updates, which XLA compiles in parallel; the host picks the second from the
-epoch's env steps (`learns_after`), so no program waits for a device value: the epochs before
-`learning_starts` run a small program that only counts the epoch, while the updates still
-compile. Envs,
+rollout and the updates, which XLA compiles in parallel. The host picks the second from the
+epoch's env steps (`TrainConfig.learns_after`), so no program waits for a device value; the
+epochs before learning starts run a small program that only counts the epoch (while the
+updates may still compile). Envs,
 their replay columns and the batch are sharded over all devices along the env axis
 (`train.sharding`); the learner's state is replicated, and a loss that is a mean over the
 sharded batch makes XLA average the gradients across devices. `Trainer.to_host` brings sharded results to every process.
@@ -426,7 +426,7 @@ class Trainer:
 
     def _learn_fn(self, ts: TrainState, can_learn: bool = True) -> tuple[TrainState, LearnLog]:
         """The epoch's second half: its gradient steps (none without `can_learn`: the learn half
-        of the epochs before the replay can feed them, `learns_after`)."""
+        of the epochs before the replay can feed them, `TrainConfig.learns_after`)."""
         rng, k_update = jax.random.split(ts.rng)
         if can_learn:
             learner, metrics = self.learn(ts.learner, ts.replay, k_update)
@@ -445,18 +445,8 @@ class Trainer:
         a small program that compiles in moments."""
         return self._learn_fn(ts, can_learn=False)
 
-    def learns_after(self, env_steps: int) -> bool:
-        """Whether the epoch that ends with `env_steps` collected (all envs together) takes its
-        gradient steps: `learning_starts` reached, and `batch_size` whole windows of
-        frame_stack + n_step frames in the replay. Each env step writes one time slot of every
-        env's ring, so the host knows both from the count alone."""
-        cfg = self.config
-        slots = min(env_steps // cfg.num_envs, self.replay.steps_per_env)
-        transitions = max(slots - self.replay.window + 1, 0) * cfg.num_envs
-        return env_steps >= cfg.learning_starts and transitions >= cfg.batch_size
-
     def _learns(self, ts: TrainState) -> jax.Array:
-        """`learns_after` on the devices, from a collected state's own counters."""
+        """`TrainConfig.learns_after` on the devices, from a collected state's own counters."""
         return (ts.env_steps >= self.config.learning_starts) & (
             self.replay.num_transitions(ts.replay) >= self.config.batch_size
         )
@@ -474,7 +464,7 @@ class Trainer:
         The halves are two programs, so XLA compiles them in parallel. The host picks the second
         from `env_steps`, the env steps of `ts` (the training loop counts them; None reads them
         from the devices, which waits for the epoch that made `ts`): "learn" if the epoch
-        `learns_after` its rollout, else the small "idle" one, which computes what "learn"
+        `TrainConfig.learns_after` its rollout, else the small "idle" one, which computes what "learn"
         computes there. The first epoch that learns waits for `compile`'s learn program if it
         is still compiling. Neither program waits for the devices, so epochs queue up behind
         each other.
@@ -484,7 +474,7 @@ class Trainer:
         if self._collect is None:
             self._collect = ready_everywhere(self._jit_half(self._collect_fn, ts), "collect", ts)
         ts, rollout_log = self._collect(ts)
-        ts, learn_log = self._learn_program(ts, self.learns_after(env_steps + self.config.steps_per_epoch))(ts)
+        ts, learn_log = self._learn_program(ts, self.config.learns_after(env_steps + self.config.steps_per_epoch))(ts)
         return ts, EpochLog(**rollout_log._asdict(), **learn_log._asdict())
 
     def _learn_program(self, ts: TrainState, learns: bool):
