@@ -58,10 +58,10 @@ def _dedent_docstrings_before_joining_their_lines() -> None:
     def join_wrapped_lines(helptext: str) -> str:
         paragraphs = []
         for paragraph in re.split(r"\n\s*\n", inspect.cleandoc(helptext)):
-            lines = [line.strip() for line in paragraph.splitlines()]
-            text = " ".join(lines)
-            for item in (line for line in lines[1:] if line.startswith(("- ", "* "))):
-                text = text.replace(f" {item}", f"\n{item}", 1)
+            lines = [line.strip() for line in paragraph.splitlines()] or [""]
+            text = lines[0]
+            for line in lines[1:]:  # a list item starts a row of its own
+                text += ("\n" if line.startswith(("- ", "* ")) else " ") + line
             paragraphs.append(text)
         return "\n\n".join(paragraphs)
 
