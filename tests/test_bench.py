@@ -104,6 +104,7 @@ def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
         compiled = timeline[f"{name} compiled"] - timeline[f"{name} traced"]
         assert compiled >= report["compile_seconds"][name] - 0.02, name
     assert max(timeline[f"{name} compiled"] for name in ("init", "collect", "idle")) <= timeline["ready"]
+    assert timeline[f"evaluate-{PRESETS['tiny'].eval_envs} traced"] > timeline["idle traced"]  # last on a CPU
     assert timeline["ready"] < timeline["first epoch"] == pytest.approx(report["first_epoch_seconds"], abs=0.01)
     assert "seconds_to_target" in capsys.readouterr().out
 

@@ -191,8 +191,9 @@ def test_epochs_before_learning_starts_run_while_learn_compiles(tiny_config, tin
     config = dataclasses.replace(tiny_config, learning_starts=32)
     assert config.total_gradient_steps == tiny_config.total_gradient_steps
     trainer = Trainer(config)
-    seconds = trainer.compile()
+    seconds = trainer.compile(evaluation_first=True)  # as on a GPU (on a CPU it goes last)
     assert {"init", "collect", "idle"} <= set(seconds)
+    assert list(trainer.compile_timeline) == [f"evaluate-{config.eval_envs}", "collect", "init", "learn", "idle"]
     learn = trainer._learn_pending.result()
     trainer._learn_pending = still_compiling = concurrent.futures.Future()
     assert trainer.learn_compiling()

@@ -264,7 +264,11 @@ class Trainer:
         return {name: self._jit_half(half, state).lower(state) for name, half in halves.items()}
 
     def compile(
-        self, eval_episodes: int | None = None, workers: int = 4, store: ProgramStore | None = None
+        self,
+        eval_episodes: int | None = None,
+        workers: int = 4,
+        store: ProgramStore | None = None,
+        evaluation_first: bool | None = None,
     ) -> dict[str, float]:
         """Compiles `init`, the epoch's two halves, "idle" and `evaluate` ahead of time, up to `workers` at once.
 
@@ -275,8 +279,9 @@ class Trainer:
         a greedy policy's bookkeeping), and training reaches its first evaluations within
         seconds, so they wait for its program.
         On a CPU it goes last: its first evaluation is minutes away, and the compilations share
-        the CPU's few cores with each other. Returns once `init`, "collect" and "idle" (the learn
-        half of an epoch before `learning_starts`, which only counts the epoch) are compiled, with
+        the CPU's few cores with each other. `evaluation_first` overrides that choice.
+        Returns once `init`, "collect" and "idle" (the learn half of an epoch before
+        `learning_starts`, which only counts the epoch) are compiled, with
         the seconds each compilation took ("lower": tracing): training starts while "learn" and
         the evaluation compile. The first `epoch` that learns waits for "learn", the first
         `evaluate` of `eval_episodes` for its program, and their seconds join the returned dict
@@ -328,7 +333,8 @@ class Trainer:
         evaluate_name = f"evaluate-{eval_episodes}"
         evaluate = self.evaluator.jitted(eval_episodes)
         evaluate_args = (abstract.learner.params, rng, jax.ShapeDtypeStruct((), jnp.float32))
-        evaluation_first = self.mesh.devices.flat[0].platform != "cpu"
+        if evaluation_first is None:
+            evaluation_first = self.mesh.devices.flat[0].platform != "cpu"
         if evaluation_first:
             submit(evaluate_name, evaluate, lambda: evaluate, evaluate_args)
         collect = self._collect_fn

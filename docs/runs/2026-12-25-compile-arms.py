@@ -7,14 +7,12 @@ compiled as ARM says, and one JSON line: the first epoch, the time to 95%, the s
 
     python3 docs/runs/2026-12-25-compile-arms.py ARM VARIANT [SEED]
 
-ARM: "base" (the code's defaults), "quick" (learn and the evaluation autotune at most 4
-candidates per fusion, `xla_gpu_autotune_max_solutions`), "collect-first" (the evaluation
-traced after the training programs), "quick-collect-first" (both) or "all-quick" (every
-program autotunes at most 4 candidates). These arms set `Trainer`'s knobs `evaluation_first`
-and `autotune_options`, which only the code of fc745a7 has (neither helped: docs/benchmarks.md,
-"Compilation"). "staged", on any code: the evaluation is traced where the code traces it, but
-compiles only once collect and learn are compiled, so that the first epoch's programs have the
-host's cores to themselves (the first evaluations then wait for their program).
+ARM: "base" (the code's defaults: on a GPU the evaluation traced and compiled first),
+"staged" (the evaluation traced where the code traces it, but compiled only once collect and
+learn are compiled, so that the first epoch's programs have the host's cores to themselves; the
+first evaluations then wait for their program), "collect-first" (`Trainer.compile`'s
+`evaluation_first=False`: the evaluation traced after the training programs) or
+"staged-collect-first" (both).
 """
 
 from __future__ import annotations
@@ -35,14 +33,11 @@ import jax  # noqa: E402
 from train import loop  # noqa: E402
 from train.loop import Trainer  # noqa: E402
 
-QUICK = {"xla_gpu_autotune_max_solutions": 4}
-ARMS = {
-    "base": (None, {}),
-    "quick": (None, {"learn": QUICK, "evaluate": QUICK}),
-    "collect-first": (False, {}),
-    "quick-collect-first": (False, {"learn": QUICK, "evaluate": QUICK}),
-    "all-quick": (None, {"collect": QUICK, "learn": QUICK, "evaluate": QUICK, "init": QUICK}),
-    "staged": (None, {}),
+ARMS = {  # (evaluation_first, staged)
+    "base": (None, False),
+    "staged": (None, True),
+    "collect-first": (False, False),
+    "staged-collect-first": (False, True),
 }
 
 
@@ -83,28 +78,28 @@ class StagedPool(concurrent.futures.ThreadPoolExecutor):
         threading.Thread(target=compile_after_training, daemon=True).start()
 
 
-def stage_the_evaluation() -> None:
-    """`Trainer.compile` with a `StagedPool` (train.loop's pool swapped for the call only)."""
+def compile_as(evaluation_first: bool | None, staged: bool) -> None:
+    """`Trainer.compile` with the evaluation's place in the order given and, if `staged`, a
+    `StagedPool` (train.loop's pool swapped for the call only)."""
     compile_programs = Trainer.compile
 
-    def staged(self, *args, **kwargs):
+    def arm(self, *args, **kwargs):
         futures = loop.concurrent.futures
         original = futures.ThreadPoolExecutor
-        futures.ThreadPoolExecutor = StagedPool
+        if staged:
+            futures.ThreadPoolExecutor = StagedPool
         try:
-            return compile_programs(self, *args, **kwargs)
+            return compile_programs(self, *args, evaluation_first=evaluation_first, **kwargs)
         finally:
             futures.ThreadPoolExecutor = original
 
-    Trainer.compile = staged
+    Trainer.compile = arm
 
 
 def main() -> None:
     arm, name = sys.argv[1], sys.argv[2]
     seed = int(sys.argv[3]) if len(sys.argv) > 3 else 1
-    Trainer.evaluation_first, Trainer.autotune_options = ARMS[arm]
-    if arm == "staged":
-        stage_the_evaluation()
+    compile_as(*ARMS[arm])
     result, evals, reached, wall = low_replay.train_to_95(low_replay.variant(name, seed))
     print(
         json.dumps(
