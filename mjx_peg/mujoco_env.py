@@ -157,6 +157,9 @@ class MujocoPegTransferEnv:
         if contacts is not None and not isinstance(contacts, bool):
             raise ValueError(f"contacts: must be True, False or None, got {contacts!r}")
         self.contacts = config.contacts if contacts is None else contacts
+        # The frames come from the renderer's JAX ops on the CPU: a policy trained with the
+        # Pallas kernel (the same pixels, for the MJX env's patches) plays here as well.
+        config = dataclasses.replace(config, render=dataclasses.replace(config.render, kernel="xla"))
         # MuJoCo (C) always moves the instrument with its servos, whatever the training model.
         self.config = dataclasses.replace(config, contacts=self.contacts, instrument="servo")
         self._task = _compiled_task(_static_config(config))

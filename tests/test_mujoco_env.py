@@ -6,6 +6,7 @@ config that differs from the default only in episode fields, so they share one c
 C runtime's helpers (renderer and grasp metrics).
 """
 
+import dataclasses
 import math
 
 import jax
@@ -14,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_peg import EnvConfig, scene
+from mjx_peg import EnvConfig, RenderConfig, scene
 from mjx_peg.mujoco_env import EpisodeResults, MujocoPegTransferEnv, Start, run_policy
 
 _MM = 1e-3
@@ -165,6 +166,19 @@ def test_a_policy_trained_on_the_kinematic_instrument_runs_on_the_servos_with_co
     full.reset(seed=0)
     obs, reward, _, truncated, _ = full.step(26)
     assert obs.shape == (64, 64, 4) and np.isfinite(reward) and not truncated
+
+
+def test_a_policy_trained_with_the_pallas_kernel_plays_with_contacts_on_the_same_frames():
+    """The `gpu-fast` preset's policies draw their training frames with the Pallas kernel, which
+    the env with contacts does not use: MuJoCo (C) plays them on the renderer's JAX ops (the
+    same pixels) instead of refusing the config (as `train.sim_to_sim` did)."""
+    trained = EnvConfig(instrument="kinematic", render=RenderConfig(kernel="pallas"))
+    pallas = MujocoPegTransferEnv(trained, contacts=True)
+    xla = MujocoPegTransferEnv(dataclasses.replace(trained, render=RenderConfig()), contacts=True)
+    assert pallas.config.render.kernel == "xla" and pallas.config == xla.config
+    for env in (pallas, xla):
+        env.reset(seed=3)
+    np.testing.assert_array_equal(pallas.step(26)[0], xla.step(26)[0])
 
 
 def test_full_physics_keeps_the_ring_on_its_peg():

@@ -62,7 +62,8 @@ def _split_preset(argv: list[str]) -> tuple[str, list[str]]:
 def train_main(argv: list[str]) -> int:
     """train a Double DQN policy on batched MJX envs
 
-    `mjx-peg train [--preset cpu|gpu|gpu-sample-rich|tiny] [--run-dir DIR] [--resume] [--config.FIELD VALUE ...]`.
+    `mjx-peg train [--preset cpu|gpu|gpu-sample-rich|gpu-fast|tiny] [--run-dir DIR] [--resume]
+    [--config.FIELD VALUE ...]`.
     """
     from mjx_peg.usage import UsageError, parse_dataclass_args
     from train.run import TrainingError, run_training

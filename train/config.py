@@ -248,6 +248,30 @@ _CPU_LEARNER = dict(
 )
 """The `cpu` preset's learner (the ablation's winners), which `gpu-sample-rich` shares."""
 
+# One GPU, sample-rich: the cpu preset's learner (its small network with a dueling head,
+# 3-step returns, the auxiliary loss, DrQ's shift of 4, a success bonus of 100, Adam's step
+# size falling from 1e-3 to 0, a Polyak-averaged target) on 4096 envs x 4 steps of the
+# kinematic instrument, 32 gradient steps of 1024 an epoch of 16,384 env steps (on a GPU env
+# steps are cheap and gradient steps the cost), mixed precision, space-to-depth convolutions.
+# The sweep's runs of it learned (docs/benchmarks.md, "GPU preset sweep"); it is not the `gpu`
+# preset until it has run alone as one.
+_GPU_SAMPLE_RICH = TrainConfig(
+    env=EnvConfig(instrument="kinematic"),
+    network=dataclasses.replace(SMALL_NETWORK, dtype="bfloat16", conv_impl="space_to_depth"),
+    num_envs=4096,
+    rollout_steps=4,
+    total_env_steps=6_553_600,
+    replay_ratio=1 / 512,
+    buffer_size=250_000,
+    learning_starts=20_000,
+    batch_size=1024,
+    **_CPU_LEARNER,
+    epsilon_decay_steps=1_000_000,
+    eval_every=10,  # 163,840 env steps
+    eval_envs=1024,
+    checkpoint_every=100,  # a full checkpoint copies the 1 GB replay
+)
+
 PRESETS: dict[str, TrainConfig] = {
     # The README's main command, sized for a 2-core CPU: 64x64 frames on the kinematic
     # instrument, a network whose convolutions run as matrix products ("im2col") with a dueling
@@ -297,28 +321,22 @@ PRESETS: dict[str, TrainConfig] = {
         eval_envs=1024,
         checkpoint_every=20,  # a full checkpoint copies the 1 GB replay
     ),
-    # One GPU, sample-rich: the cpu preset's learner (its small network with a dueling head,
-    # 3-step returns, the auxiliary loss, DrQ's shift of 4, a success bonus of 100, Adam's step
-    # size falling from 1e-3 to 0, a Polyak-averaged target) on 4096 envs x 4 steps of the
-    # kinematic instrument, 32 gradient steps of 1024 an epoch of 16,384 env steps (on a GPU env
-    # steps are cheap and gradient steps the cost), mixed precision, space-to-depth convolutions.
-    # The sweep's runs of it learned (docs/benchmarks.md, "GPU preset sweep"); it is not the `gpu`
-    # preset until it has run alone as one.
-    "gpu-sample-rich": TrainConfig(
-        env=EnvConfig(instrument="kinematic"),
-        network=dataclasses.replace(SMALL_NETWORK, dtype="bfloat16", conv_impl="space_to_depth"),
-        num_envs=4096,
-        rollout_steps=4,
-        total_env_steps=6_553_600,
-        replay_ratio=1 / 512,
-        buffer_size=250_000,
-        learning_starts=20_000,
-        batch_size=1024,
-        **_CPU_LEARNER,
-        epsilon_decay_steps=1_000_000,
-        eval_every=10,  # 163,840 env steps
-        eval_envs=1024,
-        checkpoint_every=100,  # a full checkpoint copies the 1 GB replay
+    "gpu-sample-rich": _GPU_SAMPLE_RICH,
+    # One GPU, long rollouts and few gradient steps: the sample-rich preset's learner on 4096 envs
+    # x 32 steps an epoch with 16 gradient steps of 1024 (replay ratio 1/8192), a replay of
+    # 1,048,576 transitions, epsilon falling over 16M env steps, the frames drawn by the Pallas
+    # kernel. Its training loop runs at about half the env alone's rate, and it reaches 95% as
+    # soon as `gpu-sample-rich` from a cold start (docs/benchmarks.md, "Lower replay ratios").
+    "gpu-fast": dataclasses.replace(
+        _GPU_SAMPLE_RICH,
+        env=EnvConfig(render=RenderConfig(kernel="pallas"), instrument="kinematic"),
+        rollout_steps=32,
+        total_env_steps=104_857_600,
+        replay_ratio=1 / 8192,
+        buffer_size=1_048_576,
+        epsilon_decay_steps=16_000_000,
+        eval_every=10,  # 1,310,720 env steps
+        checkpoint_every=400,  # a full checkpoint copies the 4.4 GB replay
     ),
     # A few seconds: for tests and smoke runs.
     "tiny": TrainConfig(
