@@ -38,9 +38,9 @@ class MemoryBenchCommand:
     preset: str = "gpu"
     """Training preset whose env, network and N are measured."""
     probe_envs: tuple[int, int] | None = None
-    """Two batch sizes at which the env step is compiled (default: 1024 4096; 4 16 on CPU)."""
+    """Two batch sizes at which the env step is compiled (None: 1024 4096; 4 16 on CPU)."""
     memory_gb: float | None = None
-    """Memory to fit in, GiB (default: the device allocator's limit; physical memory on CPU)."""
+    """Memory to fit in, GiB (None: the device allocator's limit; physical memory on CPU)."""
     verify: bool = False
     """Allocate the largest N and buffer found and run them once."""
     json_out: str | None = None

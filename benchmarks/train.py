@@ -36,7 +36,7 @@ class TrainBenchCommand:
     kernel: str | None = None
     """Override the preset's kernel for the env's frames (`RenderConfig.kernel`: xla, pallas)."""
     run_dir: str | None = None
-    """Run folder (default: a fresh temporary folder)."""
+    """Run folder (None: a fresh temporary folder)."""
     json_out: str | None = None
     """Write the results to this JSON file."""
 

@@ -18,7 +18,7 @@ class TrainCommand:
     config: TrainConfig = PRESETS["cpu"]
     """The run's configuration (start from --preset, override any field)."""
     run_dir: str | None = None
-    """Folder for the run's config, logs, checkpoints and policies (default: a new
+    """Folder for the run's config, logs, checkpoints and policies (None: a new
     runs/<preset>-<YYYYmmdd-HHMMSS>); an earlier run's files are never overwritten."""
     resume: bool = False
     """Continue the run in --run-dir from its latest checkpoint."""
