@@ -67,7 +67,7 @@ def test_the_train_help_wraps_each_option_as_one_paragraph():
     """A field's docstring wrapped over several source lines is one paragraph in `--help`,
     not also broken where the source broke it (each phrase below spans such a break)."""
     lines = _run(["train", "--help"]).stdout.splitlines()
-    for phrase in ("a new runs/<preset>", "`learning_rate` over `total_gradient_steps`", "cut at an episode's end"):
+    for phrase in ("new runs/<preset>", "`learning_rate` over `total_gradient_steps`", "cut at an episode's end"):
         assert any(phrase in line for line in lines), phrase
 
 

@@ -75,7 +75,7 @@ def train_main(argv: list[str]) -> int:
         rest,
         default=TrainCommand(config=PRESETS[preset]),
         prog="mjx-peg train",
-        description="Train a Double DQN policy. Presets: "
+        description="Train a Double DQN policy.\n\nPresets (--preset NAME): "
         + ", ".join(f"{name} (default)" if name == "cpu" else name for name in PRESETS)
         + ".",
     )
