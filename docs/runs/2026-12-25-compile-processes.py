@@ -64,8 +64,9 @@ if mode == "threads":
         trainer._learn_pending.result()
     report["all"] = since()
     offset = time.time() - T0 - time.perf_counter()  # perf_counter's reading to seconds since T0
+    timeline = trainer.compile_timeline.items()
     report["timeline"] = {
-        name: [round(traced + offset, 3), round(done + offset, 3)] for name, (traced, done) in trainer.compile_timeline.items()
+        name: [round(traced + offset, 3), round(done + offset, 3)] for name, (traced, done) in timeline
     }
 else:
     kind, name = mode.split(":")
