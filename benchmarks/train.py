@@ -18,23 +18,26 @@ import time
 import jax
 
 from benchmarks.host import host_summary
-from train.config import PRESETS
+from train.config import PRESETS, TrainConfig
+
+DEFAULT_PRESET = "gpu"
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainBenchCommand:
     """Benchmark training: time to a greedy success rate, env-steps/s while learning."""
 
-    preset: str = "gpu"
-    """Training preset to run."""
+    config: TrainConfig = PRESETS[DEFAULT_PRESET]
+    """The run's configuration (start from --preset, override any field)."""
     target_success: float = 0.95
     """Greedy success rate to reach (evaluated every `eval_every` epochs)."""
     total_env_steps: int | None = None
-    """Override the preset's budget of env steps."""
+    """Override the preset's budget of env steps (--config.total-env-steps)."""
     seed: int | None = None
-    """Override the preset's seed."""
+    """Override the preset's seed (--config.seed)."""
     kernel: str | None = None
-    """Override the preset's kernel for the env's frames (`RenderConfig.kernel`: xla, pallas)."""
+    """Override the preset's kernel for the env's frames (--config.env.render.kernel: xla,
+    pallas)."""
     run_dir: str | None = None
     """Run folder (None: a fresh temporary folder)."""
     json_out: str | None = None
@@ -60,16 +63,38 @@ def env_only_rate(env, num_envs: int, steps: int = 20) -> float:
     return num_envs * steps / (time.perf_counter() - tick)
 
 
+def _differences(preset: dict, config: dict, prefix: str = "") -> dict:
+    """The fields of a config (as `config_to_dict` gives it) that differ from its preset's, by
+    dotted name: `{"env.render.kernel": "pallas", "seed": 2}`."""
+    changed = {}
+    for name, value in config.items():
+        if isinstance(value, dict):
+            changed |= _differences(preset[name], value, f"{prefix}{name}.")
+        elif value != preset[name]:
+            changed[f"{prefix}{name}"] = value
+    return changed
+
+
 def main(argv: list[str]) -> int:
     from mjx_peg.usage import UsageError, parse_dataclass_args
+    from train.checkpoint import config_to_dict
+    from train.cli import split_preset
     from train.run import run_training
 
-    command = parse_dataclass_args(TrainBenchCommand, argv, prog="mjx-peg bench train")
+    preset, rest = split_preset(argv, DEFAULT_PRESET)
+    command = parse_dataclass_args(
+        TrainBenchCommand,
+        rest,
+        default=TrainBenchCommand(config=PRESETS[preset]),
+        prog="mjx-peg bench train",
+        description="Benchmark training: time to a greedy success rate, env-steps/s while learning."
+        "\n\nPresets (--preset NAME): "
+        + ", ".join(f"{name} (default)" if name == DEFAULT_PRESET else name for name in PRESETS)
+        + ".",
+    )
     if command is None:
         return 0
-    if command.preset not in PRESETS:
-        raise UsageError(f"--preset: unknown preset {command.preset!r}; choose one of {sorted(PRESETS)}")
-    config = dataclasses.replace(PRESETS[command.preset], stop_at_success=command.target_success)
+    config = dataclasses.replace(command.config, stop_at_success=command.target_success)
     if command.total_env_steps:
         config = dataclasses.replace(config, total_env_steps=command.total_env_steps)
     if command.seed is not None:
@@ -80,6 +105,7 @@ def main(argv: list[str]) -> int:
         except ValueError as error:
             raise UsageError(f"--kernel: {error}") from None
         config = dataclasses.replace(config, env=dataclasses.replace(config.env, render=render))
+    as_run = dataclasses.replace(config, stop_at_success=PRESETS[preset].stop_at_success)  # the target aside
     run_dir = pathlib.Path(command.run_dir or tempfile.mkdtemp(prefix="mjx-peg-bench-")) / "run"
     device = jax.devices()[0]
     host = host_summary()  # before the run, whose compilations load the CPU
@@ -107,7 +133,8 @@ def main(argv: list[str]) -> int:
     report = {
         "device": f"{device.platform}:{device.device_kind}",
         "host": host,
-        "preset": command.preset,
+        "preset": preset,
+        "config_overrides": _differences(config_to_dict(PRESETS[preset]), config_to_dict(as_run)),
         "seed": config.seed,
         "kernel": config.env.render.kernel,
         "num_envs": config.num_envs,

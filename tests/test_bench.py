@@ -54,6 +54,8 @@ def test_bench_env_times_the_kinematic_instrument(tmp_path):
         ["bench", "env", "--instrument", "teleport"],
         ["bench", "train", "--preset", "nope"],
         ["bench", "train", "--kernel", "cuda"],
+        ["bench", "train", "--config.env.render.kernel", "cuda"],
+        ["bench", "train", "--config.num-envs", "0"],
         ["bench", "nope"],
         ["bench"],
     ],
@@ -76,10 +78,14 @@ def test_unknown_renderer_exits_2(capsys):
 def test_bench_train_reports_the_time_to_its_target(tmp_path, capsys):
     path = tmp_path / "train.json"
     argv = ["bench", "train", "--preset", "tiny", "--target-success", "0", "--seed", "3"]
+    argv += ["--config.learning-starts", "8"]
     assert cli.main([*argv, "--run-dir", str(tmp_path), "--json-out", str(path)]) == 0
     report = json.loads(path.read_text())
     evals = [json.loads(line) for line in (tmp_path / "run" / "eval.jsonl").read_text().splitlines()]
-    assert report["seed"] == 3 and json.loads((tmp_path / "run" / "config.json").read_text())["seed"] == 3
+    run_config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert report["seed"] == 3 and run_config["seed"] == 3 and run_config["learning_starts"] == 8
+    # What the run changed of its preset, the target aside (the shortcut --seed among them).
+    assert report["config_overrides"] == {"seed": 3, "learning_starts": 8}
     assert report["host"]["cores"] == os.cpu_count() and report["host"]["cpu"]
     # A target of 0 is reached by the first evaluation, and it stops the run there: if it waited
     # for its program to compile, the checkpoint of the same epoch waited for it in turn.

@@ -38,8 +38,11 @@ class EvalCommand:
     """Seed of the episodes' start states."""
 
 
-def _split_preset(argv: list[str]) -> tuple[str, list[str]]:
-    rest, preset = [], "cpu"
+def split_preset(argv: list[str], default: str = "cpu") -> tuple[str, list[str]]:
+    """`--preset NAME` (or `--preset=NAME`, else `default`) taken out of `argv`: `(NAME, the
+    other arguments)`, which tyro parses with the preset's config as their default. An unknown
+    preset is a `UsageError`."""
+    rest, preset = [], default
     i = 0
     while i < len(argv):
         if argv[i] == "--preset" and i + 1 < len(argv):
@@ -69,7 +72,7 @@ def train_main(argv: list[str]) -> int:
     from train.run import TrainingError, run_training
     from train.run_dir import RunDirInUseError, new_run_dir
 
-    preset, rest = _split_preset(argv)
+    preset, rest = split_preset(argv)
     command = parse_dataclass_args(
         TrainCommand,
         rest,
