@@ -76,22 +76,13 @@ def _differences(preset: dict, config: dict, prefix: str = "") -> dict:
 
 
 def main(argv: list[str]) -> int:
-    from mjx_peg.usage import UsageError, parse_dataclass_args
+    from mjx_peg.usage import UsageError
     from train.checkpoint import config_to_dict
-    from train.cli import split_preset
+    from train.cli import parse_preset_command
     from train.run import run_training
 
-    preset, rest = split_preset(argv, DEFAULT_PRESET)
-    command = parse_dataclass_args(
-        TrainBenchCommand,
-        rest,
-        default=TrainBenchCommand(config=PRESETS[preset]),
-        prog="mjx-peg bench train",
-        description="Benchmark training: time to a greedy success rate, env-steps/s while learning."
-        "\n\nPresets (--preset NAME): "
-        + ", ".join(f"{name} (default)" if name == DEFAULT_PRESET else name for name in PRESETS)
-        + ".",
-    )
+    summary = "Benchmark training: time to a greedy success rate, env-steps/s while learning."
+    preset, command = parse_preset_command(TrainBenchCommand, argv, "mjx-peg bench train", summary, DEFAULT_PRESET)
     if command is None:
         return 0
     config = dataclasses.replace(command.config, stop_at_success=command.target_success)

@@ -62,26 +62,35 @@ def split_preset(argv: list[str], default: str = "cpu") -> tuple[str, list[str]]
     return preset, rest
 
 
+def parse_preset_command(command_type, argv: list[str], prog: str, summary: str, default: str = "cpu"):
+    """`(preset, command)`: the dataclass `command_type` (whose `config` field is a `TrainConfig`)
+    parsed from `argv`, its config starting from `--preset` (`split_preset`); its help names
+    the presets. The command is None where `--help` was printed."""
+    from mjx_peg.usage import parse_dataclass_args
+
+    preset, rest = split_preset(argv, default)
+    presets = ", ".join(f"{name} (default)" if name == default else name for name in PRESETS)
+    command = parse_dataclass_args(
+        command_type,
+        rest,
+        default=command_type(config=PRESETS[preset]),
+        prog=prog,
+        description=f"{summary}\n\nPresets (--preset NAME): {presets}.",
+    )
+    return preset, command
+
+
 def train_main(argv: list[str]) -> int:
     """train a Double DQN policy on batched MJX envs
 
     `mjx-peg train [--preset cpu|gpu|gpu-sample-rich|gpu-fast|tiny] [--run-dir DIR] [--resume]
     [--config.FIELD VALUE ...]`.
     """
-    from mjx_peg.usage import UsageError, parse_dataclass_args
+    from mjx_peg.usage import UsageError
     from train.run import TrainingError, run_training
     from train.run_dir import RunDirInUseError, new_run_dir
 
-    preset, rest = split_preset(argv)
-    command = parse_dataclass_args(
-        TrainCommand,
-        rest,
-        default=TrainCommand(config=PRESETS[preset]),
-        prog="mjx-peg train",
-        description="Train a Double DQN policy.\n\nPresets (--preset NAME): "
-        + ", ".join(f"{name} (default)" if name == "cpu" else name for name in PRESETS)
-        + ".",
-    )
+    preset, command = parse_preset_command(TrainCommand, argv, "mjx-peg train", "Train a Double DQN policy.")
     if command is None:
         return 0
     if command.resume and command.run_dir is None:
