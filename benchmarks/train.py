@@ -63,22 +63,10 @@ def env_only_rate(env, num_envs: int, steps: int = 20) -> float:
     return num_envs * steps / (time.perf_counter() - tick)
 
 
-def _differences(preset: dict, config: dict, prefix: str = "") -> dict:
-    """The fields of a config (as `config_to_dict` gives it) that differ from its preset's, by
-    dotted name: `{"env.render.kernel": "pallas", "seed": 2}`."""
-    changed = {}
-    for name, value in config.items():
-        if isinstance(value, dict):
-            changed |= _differences(preset[name], value, f"{prefix}{name}.")
-        elif value != preset[name]:
-            changed[f"{prefix}{name}"] = value
-    return changed
-
-
 def main(argv: list[str]) -> int:
     from mjx_peg.usage import UsageError
     from train.checkpoint import config_to_dict
-    from train.cli import parse_preset_command
+    from train.cli import flat_config, parse_preset_command
     from train.run import run_training
 
     summary = "Benchmark training: time to a greedy success rate, env-steps/s while learning."
@@ -96,7 +84,10 @@ def main(argv: list[str]) -> int:
         except ValueError as error:
             raise UsageError(f"--kernel: {error}") from None
         config = dataclasses.replace(config, env=dataclasses.replace(config.env, render=render))
-    as_run = dataclasses.replace(config, stop_at_success=PRESETS[preset].stop_at_success)  # the target aside
+    preset_fields = flat_config(config_to_dict(PRESETS[preset]))
+    # What the run changes of its preset, the target aside (`stop_at_success`).
+    untargeted = dataclasses.replace(config, stop_at_success=preset_fields["stop_at_success"])
+    run_fields = flat_config(config_to_dict(untargeted))
     run_dir = pathlib.Path(command.run_dir or tempfile.mkdtemp(prefix="mjx-peg-bench-")) / "run"
     device = jax.devices()[0]
     host = host_summary()  # before the run, whose compilations load the CPU
@@ -125,7 +116,7 @@ def main(argv: list[str]) -> int:
         "device": f"{device.platform}:{device.device_kind}",
         "host": host,
         "preset": preset,
-        "config_overrides": _differences(config_to_dict(PRESETS[preset]), config_to_dict(as_run)),
+        "config_overrides": {name: value for name, value in run_fields.items() if preset_fields[name] != value},
         "seed": config.seed,
         "kernel": config.env.render.kernel,
         "num_envs": config.num_envs,

@@ -151,11 +151,13 @@ def _print_result(result) -> None:
         print(f"evaluate it again: mjx-peg eval {result.run_dir}")
 
 
-def _flat(tree: dict, prefix: str = "") -> dict:
+def flat_config(tree: dict, prefix: str = "") -> dict:
+    """A nested config dict (`config_to_dict`, config.json) by dotted field name:
+    `{"env.render.kernel": "xla", "seed": 0, ...}`."""
     flat = {}
     for key, value in tree.items():
         if isinstance(value, dict):
-            flat.update(_flat(value, f"{prefix}{key}."))
+            flat.update(flat_config(value, f"{prefix}{key}."))
         else:
             flat[f"{prefix}{key}"] = value
     return flat
@@ -171,10 +173,10 @@ def _check_resume_config(config: TrainConfig, run_dir: str) -> None:
 
     path = pathlib.Path(run_dir) / CONFIG_FILE
     try:
-        saved = _flat(json.loads(path.read_text()))
+        saved = flat_config(json.loads(path.read_text()))
     except (OSError, ValueError):
         return  # run_training names a missing or unreadable config
-    asked = _flat(json.loads(json.dumps(config_to_dict(config))))
+    asked = flat_config(json.loads(json.dumps(config_to_dict(config))))
     differ = sorted(key for key in asked if key in saved and saved[key] != asked[key])
     if differ:
         shown = ", ".join(f"{key} ({saved[key]!r} in the run, {asked[key]!r} asked)" for key in differ[:4])
